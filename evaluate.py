@@ -1,0 +1,351 @@
+"""Shared evaluation for every script: the metrics, the expert-data contract and the test protocol.
+
+ALGORITHM.md section 6. The training scripts import from here; nothing here imports them.
+
+    python evaluate.py --checkpoint runs/<run>/model.pt --experts experts/Hopper-v5.json [--episodes 100]
+
+prints P_E, the normalised return, the mean test return and the reward SD, and writes `eval.json`
+next to the checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+# ---------------------------------------------------------------------------------------------------
+# Metrics (section 6). Pure functions of plain sequences.
+# ---------------------------------------------------------------------------------------------------
+
+
+def _as_returns(returns: Sequence[float]) -> np.ndarray:
+    values = np.asarray(returns, dtype=np.float64).reshape(-1)
+    if values.size == 0:
+        raise ValueError("need at least one return")
+    return values
+
+
+def expert_surpassing_rate(returns: Sequence[float], expert_mean_return: float) -> float:
+    """P_E = 100 * #{R_i > R_e} / N. A return equal to the expert mean does not surpass it."""
+    values = _as_returns(returns)
+    return 100.0 * float(np.count_nonzero(values > expert_mean_return)) / values.size
+
+
+def reward_sd(returns: Sequence[float]) -> float:
+    """Population SD of the test returns: sigma_R^2 = (1/N) sum (R_i - mean)^2."""
+    return float(np.std(_as_returns(returns), ddof=0))
+
+
+def mean_and_sd(values: Sequence[float]) -> tuple[float, float]:
+    """mu and the population sigma across seeds (paper section III-M)."""
+    values = _as_returns(values)
+    return float(values.mean()), float(values.std(ddof=0))
+
+
+def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[int]:
+    """The first (1-based) episode e >= W from which the trailing mean m_e stays above
+    tau = m_W + 0.9 (F - m_W), F being the mean of the last max(W, ceil(0.1 E)) returns.
+    None when E < W, when there is no improvement (F <= m_W), or when no such e exists."""
+    if window < 1:
+        raise ValueError("window must be >= 1")
+    values = np.asarray(returns, dtype=np.float64).reshape(-1)
+    num_episodes = values.size
+    if num_episodes < window:
+        return None
+    cumulative = np.concatenate([[0.0], np.cumsum(values)])
+    trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
+    final_level = values[-max(window, math.ceil(0.1 * num_episodes)) :].mean()  # F
+    start_level = trailing_mean[0]  # m_W
+    if final_level <= start_level:
+        return None
+    threshold = start_level + 0.9 * (final_level - start_level)  # tau
+    below = np.flatnonzero(trailing_mean < threshold)
+    if below.size == 0:
+        return window
+    if below[-1] == trailing_mean.size - 1:
+        return None
+    return int(below[-1] + 1 + window)  # index into m is e - W
+
+
+def normalized_return(mean_return: float, expert_mean_return: float) -> float:
+    """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies."""
+    return float(mean_return / expert_mean_return) if expert_mean_return != 0 else float("nan")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Bad input: one line on stderr, exit code 2, no traceback.
+# ---------------------------------------------------------------------------------------------------
+
+
+class InputError(Exception):
+    """A user-supplied flag or file is unusable. The message names it."""
+
+
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def make_checked_env(env_id: str, **kwargs):
+    """gym.make, with an unknown id or a discrete action space turned into an InputError."""
+    import gymnasium as gym
+
+    try:
+        env = gym.make(env_id, **kwargs)
+    except gym.error.Error as error:
+        raise InputError(f"--env-id: unknown environment {env_id!r} ({error})") from None
+    if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
+        env.close()
+        raise InputError(f"--env-id: {env_id!r} needs Box observation and action spaces")
+    return env
+
+
+# ---------------------------------------------------------------------------------------------------
+# Expert data (section 1): experts/<env-id>.npz with a .json sidecar.
+# ---------------------------------------------------------------------------------------------------
+
+EXPERT_KEYS = (
+    "observations",
+    "actions",
+    "next_observations",
+    "terminations",
+    "episode_returns",
+    "episode_lengths",
+    "episode_starts",
+)
+
+
+def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> dict[str, np.ndarray]:
+    """Load and check an experts .npz. Raises InputError naming the file and the problem.
+
+    Files from other tools are accepted as long as they hold the seven arrays with consistent
+    shapes; dtypes are converted (float32 for data, bool terminations, int64 episode indices)."""
+    if not os.path.exists(path):
+        raise InputError(f"{path}: experts file not found")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            missing = [key for key in EXPERT_KEYS if key not in npz.files]
+            if missing:
+                raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
+            raw = {key: np.asarray(npz[key]) for key in EXPERT_KEYS}
+    except InputError:
+        raise
+    except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
+        raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
+
+    for key, value in raw.items():
+        if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_):
+            raise InputError(f"{path}: {key} has non-numeric dtype {value.dtype}")
+    data = {
+        "observations": raw["observations"].astype(np.float32),
+        "actions": raw["actions"].astype(np.float32),
+        "next_observations": raw["next_observations"].astype(np.float32),
+        "terminations": raw["terminations"].astype(np.float32).reshape(-1),
+        "episode_returns": raw["episode_returns"].astype(np.float64).reshape(-1),
+        "episode_lengths": raw["episode_lengths"].reshape(-1),
+        "episode_starts": raw["episode_starts"].reshape(-1),
+    }
+    observations, actions = data["observations"], data["actions"]
+    if observations.ndim != 2 or actions.ndim != 2:
+        raise InputError(f"{path}: observations and actions must be 2-D, got {observations.shape} and {actions.shape}")
+    num_transitions = observations.shape[0]
+    if num_transitions == 0:
+        raise InputError(f"{path}: experts file holds no transitions")
+    if data["next_observations"].shape != observations.shape:
+        raise InputError(f"{path}: next_observations {data['next_observations'].shape} != observations {observations.shape}")
+    if actions.shape[0] != num_transitions or data["terminations"].shape[0] != num_transitions:
+        raise InputError(
+            f"{path}: inconsistent shapes: {num_transitions} observations, {actions.shape[0]} actions, "
+            f"{data['terminations'].shape[0]} terminations"
+        )
+    num_episodes = data["episode_returns"].shape[0]
+    if num_episodes == 0 or data["episode_lengths"].shape[0] != num_episodes or data["episode_starts"].shape[0] != num_episodes:
+        raise InputError(
+            f"{path}: inconsistent episode arrays: {num_episodes} returns, {data['episode_lengths'].shape[0]} lengths, "
+            f"{data['episode_starts'].shape[0]} starts"
+        )
+    for key in ("episode_lengths", "episode_starts"):
+        values = data[key]
+        if not np.all(np.isfinite(values)) or not np.all(values == np.round(values)):
+            raise InputError(f"{path}: {key} must hold whole numbers")
+        data[key] = values.astype(np.int64)
+    lengths, starts = data["episode_lengths"], data["episode_starts"]
+    if np.any(lengths < 1) or lengths.sum() != num_transitions:
+        raise InputError(f"{path}: episode_lengths sum to {lengths.sum()}, not the {num_transitions} transitions")
+    if not np.array_equal(starts, np.concatenate([[0], np.cumsum(lengths)[:-1]])):
+        raise InputError(f"{path}: episode_starts do not match episode_lengths")
+    for key, value in data.items():
+        if not np.all(np.isfinite(value)):
+            raise InputError(f"{path}: {key} holds NaN or inf")
+    if obs_dim is not None and observations.shape[1] != obs_dim:
+        raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
+    if act_dim is not None and actions.shape[1] != act_dim:
+        raise InputError(f"{path}: actions have dimension {actions.shape[1]}, the environment's have {act_dim}")
+    return data
+
+
+def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> float:
+    """R_e from an experts .json sidecar (its expert_mean_return) or, for an .npz, the mean episode return.
+
+    The data beside a .json is checked too, and both are checked against the env when one is given."""
+    if not os.path.exists(path):
+        raise InputError(f"{path}: experts file not found")
+    if not path.endswith(".json"):
+        return float(load_experts(path, obs_dim, act_dim)["episode_returns"].mean())
+    try:
+        with open(path) as file:
+            meta = json.load(file)
+        value = float(meta["expert_mean_return"])
+    except KeyError:
+        raise InputError(f"{path}: experts json lacks expert_mean_return") from None
+    except (OSError, ValueError, TypeError, UnicodeDecodeError) as error:
+        raise InputError(f"{path}: cannot read experts json ({type(error).__name__})") from None
+    if not math.isfinite(value):
+        raise InputError(f"{path}: expert_mean_return is not finite")
+    if env_id is not None and meta.get("env_id", env_id) != env_id:
+        raise InputError(f"{path}: experts were made for {meta['env_id']}, not {env_id}")
+    data_path = path[: -len(".json")] + ".npz"
+    if os.path.exists(data_path):
+        load_experts(data_path, obs_dim, act_dim)
+    return value
+
+
+# ---------------------------------------------------------------------------------------------------
+# Test protocol: N deterministic episodes on environments seeded apart from training.
+# ---------------------------------------------------------------------------------------------------
+
+TEST_SEED_OFFSET = 100_000
+
+
+def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100) -> list[float]:
+    """Returns of `episodes` episodes of `policy` (obs -> action), the i-th reset with seed + 100000 + i."""
+    env = make_checked_env(env_id)
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + TEST_SEED_OFFSET + episode)
+        episode_return, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            episode_return += float(reward)
+            done = terminated or truncated
+        returns.append(episode_return)
+    env.close()
+    return returns
+
+
+def deterministic_policy(actor_state: dict, device: str = "cpu") -> Callable[[np.ndarray], np.ndarray]:
+    """Rebuild a = tanh(mean(s)) * scale + bias from an actor's state_dict, without its class.
+
+    The contract every script's Actor keeps: a ReLU MLP `trunk.<i>` of Linear layers, a `mean` head,
+    and `action_scale` / `action_bias` buffers."""
+    import torch
+
+    layer_ids = sorted({int(key.split(".")[1]) for key in actor_state if key.startswith("trunk.") and key.endswith(".weight")})
+    layers = [(actor_state[f"trunk.{i}.weight"].to(device), actor_state[f"trunk.{i}.bias"].to(device)) for i in layer_ids]
+    layers.append((actor_state["mean.weight"].to(device), actor_state["mean.bias"].to(device)))
+    scale, bias = actor_state["action_scale"].to(device), actor_state["action_bias"].to(device)
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float32, device=device)
+        for index, (weight, layer_bias) in enumerate(layers):
+            x = torch.nn.functional.linear(x, weight, layer_bias)
+            if index < len(layers) - 1:
+                x = torch.relu(x)
+        return (torch.tanh(x) * scale + bias).cpu().numpy()
+
+    return policy
+
+
+def test_report(returns: Sequence[float], expert_mean_return: float) -> dict:
+    """The numbers every eval.json holds."""
+    mean_return = float(np.mean(returns))
+    return {
+        "expert_surpassing_rate": expert_surpassing_rate(returns, expert_mean_return),
+        "normalized_return": normalized_return(mean_return, expert_mean_return),
+        "mean_return": mean_return,
+        "reward_sd": reward_sd(returns),
+        "expert_mean_return": float(expert_mean_return),
+        "episodes": len(returns),
+        "returns": [float(r) for r in returns],
+    }
+
+
+def format_report(report: dict) -> str:
+    return (
+        f"P_E {report['expert_surpassing_rate']:.1f}% | normalised return {report['normalized_return']:.3f} | "
+        f"mean return {report['mean_return']:.1f} | reward SD {report['reward_sd']:.1f} | "
+        f"expert mean {report['expert_mean_return']:.1f} | {report['episodes']} episodes"
+    )
+
+
+def write_json_atomic(path: str, payload: dict) -> None:
+    tmp_path = f"{path}.tmp"
+    with open(tmp_path, "w") as file:
+        json.dump(payload, file, indent=2)
+    os.replace(tmp_path, path)
+
+
+@dataclass
+class Args:
+    checkpoint: str
+    """a model.pt written by any script of this project (it must hold `actor` and `args`)"""
+    experts: str
+    """the experts .json (or .npz) whose mean return R_e is the threshold for P_E"""
+    episodes: int = 100
+    """number of deterministic test episodes N"""
+    seed: Optional[int] = None
+    """test seeds are seed + 100000 + i; default: the seed the checkpoint was trained with"""
+    env_id: Optional[str] = None
+    """default: the env the checkpoint was trained on"""
+
+
+def evaluate_checkpoint(args: Args) -> dict:
+    import torch
+
+    if args.episodes < 1:
+        raise InputError("--episodes must be >= 1")
+    if not os.path.exists(args.checkpoint):
+        raise InputError(f"{args.checkpoint}: checkpoint not found")
+    try:
+        checkpoint = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
+        actor_state, run_args = checkpoint["actor"], checkpoint["args"]
+    except KeyError as error:
+        raise InputError(f"{args.checkpoint}: checkpoint lacks {error}") from None
+    except Exception as error:
+        raise InputError(f"{args.checkpoint}: cannot read checkpoint ({type(error).__name__})") from None
+    env_id = args.env_id or run_args["env_id"]
+    seed = args.seed if args.seed is not None else int(run_args["seed"])
+    env = make_checked_env(env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    env.close()
+    expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
+    if actor_state["mean.weight"].shape[0] != act_dim or actor_state["trunk.0.weight"].shape[1] != obs_dim:
+        raise InputError(f"{args.checkpoint}: the actor does not fit {env_id}'s spaces")
+    returns = run_test_episodes(deterministic_policy(actor_state), env_id, seed, args.episodes)
+    report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
+    report.update(test_report(returns, expert_mean_return))
+    write_json_atomic(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "eval.json"), report)
+    return report
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    import tyro
+
+    argv = sys.argv[1:] if argv is None else argv
+    args = tyro.cli(Args, args=argv)
+    try:
+        report = evaluate_checkpoint(args)
+    except InputError as error:
+        fail(str(error))
+    print(format_report(report))
+
+
+if __name__ == "__main__":
+    main()

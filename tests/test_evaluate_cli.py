@@ -1,0 +1,99 @@
+"""evaluate.py's test protocol and CLI on a real checkpoint, and its answers to bad experts files."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import assert_input_error, run_script
+
+from evaluate import InputError, load_experts
+
+ENV = "LunarLanderContinuous-v3"
+
+
+def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
+    folder = tiny_experts(ENV)
+    checkpoint = folder / "experts" / ENV / "model.pt"
+    result = run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3)
+    report = json.loads((checkpoint.parent / "eval.json").read_text())
+    meta = json.loads((folder / "experts" / f"{ENV}.json").read_text())
+    assert report["episodes"] == 3 and len(report["returns"]) == 3
+    assert report["expert_mean_return"] == pytest.approx(meta["expert_mean_return"])
+    returns = np.array(report["returns"])
+    assert report["mean_return"] == pytest.approx(returns.mean())
+    assert report["reward_sd"] == pytest.approx(returns.std())
+    assert report["expert_surpassing_rate"] == pytest.approx(100 * np.mean(returns > meta["expert_mean_return"]))
+    assert report["normalized_return"] == pytest.approx(returns.mean() / meta["expert_mean_return"])
+    assert "P_E" in result.stdout and "reward SD" in result.stdout
+    # the protocol is deterministic: the same checkpoint and seed give the same returns
+    run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3)
+    assert json.loads((checkpoint.parent / "eval.json").read_text())["returns"] == report["returns"]
+
+
+def write_npz(path, **overrides):
+    arrays = dict(observations=np.zeros((4, 8)), actions=np.zeros((4, 2)), next_observations=np.zeros((4, 8)),
+                  terminations=np.array([0, 1, 0, 1]), episode_returns=np.array([1.0, 2.0]),
+                  episode_lengths=np.array([2, 2]), episode_starts=np.array([0, 2]))  # fmt: skip
+    arrays.update(overrides)
+    np.savez(path, **{key: value for key, value in arrays.items() if value is not None})
+    return path
+
+
+BAD_FILES = {
+    "lacks a key": (dict(episode_starts=None), "episode_starts"),
+    "inconsistent shapes": (dict(actions=np.zeros((3, 2))), "inconsistent"),
+    "holds NaN": (dict(observations=np.full((4, 8), np.nan)), "NaN"),
+    "holds inf": (dict(episode_returns=np.array([1.0, np.inf])), "inf"),
+    "lengths do not add up": (dict(episode_lengths=np.array([2, 3])), "episode_lengths"),
+    "another env's spaces": (dict(observations=np.zeros((4, 11)), next_observations=np.zeros((4, 11))), "dimension"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_bad_experts_file_is_rejected(tmp_path, case):
+    overrides, word = BAD_FILES[case]
+    path = write_npz(tmp_path / "bad.npz", **overrides)
+    with pytest.raises(InputError, match=word):
+        load_experts(str(path), obs_dim=8, act_dim=2)
+
+
+def test_good_experts_file_loads(tmp_path):
+    data = load_experts(str(write_npz(tmp_path / "good.npz")), obs_dim=8, act_dim=2)
+    assert data["episode_returns"].tolist() == [1.0, 2.0]
+
+
+@pytest.fixture
+def checkpoint(tiny_experts):
+    return tiny_experts(ENV) / "experts" / ENV / "model.pt"
+
+
+def test_cli_missing_experts_file(tmp_path, checkpoint):
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "nope.json", check=False)
+    assert_input_error(result, "nope.json", "not found")
+
+
+def test_cli_unreadable_experts_file(tmp_path, checkpoint):
+    (tmp_path / "garbage.npz").write_bytes(b"\x00not a zip file")
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.npz", check=False)
+    assert_input_error(result, "garbage.npz", "cannot read")
+    (tmp_path / "garbage.json").write_text("{not json")
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.json", check=False)
+    assert_input_error(result, "garbage.json", "cannot read")
+
+
+def test_cli_experts_of_another_env(tmp_path, checkpoint, tiny_experts):
+    hopper = tiny_experts("Hopper-v5") / "experts"
+    for name in ("Hopper-v5.json", "Hopper-v5.npz"):
+        result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", hopper / name, check=False)
+        assert_input_error(result, name)
+
+
+def test_cli_bad_npz_through_the_cli(tmp_path, checkpoint):
+    path = write_npz(tmp_path / "nan.npz", observations=np.full((4, 8), np.nan))
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", path, check=False)
+    assert_input_error(result, "nan.npz", "NaN")
+
+
+def test_cli_missing_checkpoint(tmp_path):
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", "nope.pt", "--experts", "x.json", check=False)
+    assert_input_error(result, "nope.pt")

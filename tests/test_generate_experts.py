@@ -1,0 +1,130 @@
+"""generate_experts.py end to end: the dataset it writes, resume, bad input and episode boundaries."""
+
+import csv
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import TINY_EXPERT_FLAGS, assert_input_error, run_script
+
+from evaluate import EXPERT_KEYS, load_experts
+
+
+@pytest.mark.parametrize("env_id", ["Hopper-v5", "LunarLanderContinuous-v3"])
+def test_writes_a_dataset_that_matches_its_json_and_env(tiny_experts, env_id):
+    folder = tiny_experts(env_id)
+    env = gym.make(env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    data = load_experts(str(folder / "experts" / f"{env_id}.npz"), obs_dim, act_dim)
+    meta = json.loads((folder / "experts" / f"{env_id}.json").read_text())
+
+    assert data["observations"].shape[1] == obs_dim and data["actions"].shape[1] == act_dim
+    assert np.all(data["actions"] >= env.action_space.low) and np.all(data["actions"] <= env.action_space.high)
+    assert meta["env_id"] == env_id
+    assert meta["seeds"] == [1] and meta["per_seed"][0]["total_timesteps"] == 300
+    assert meta["num_transitions"] == len(data["observations"]) == data["episode_lengths"].sum()
+    assert meta["selected_returns"] == pytest.approx(data["episode_returns"].tolist())
+    assert meta["expert_mean_return"] == pytest.approx(data["episode_returns"].mean())
+    assert meta["expert_return_sd"] == pytest.approx(data["episode_returns"].std())
+    # top-k: the selected returns are the best of the seed's rollouts, best first
+    rollouts = sorted(meta["per_seed"][0]["rollout_returns"], reverse=True)
+    assert meta["selected_returns"] == pytest.approx(rollouts[:2])
+    assert {"gymnasium", "mujoco", "torch"} <= set(meta["versions"]) and "generate_experts.py" in meta["command"]
+    # a stored episode's rewards add up to its return: replay its actions in the seeded env
+    first = meta["selected"][0]
+    obs, _ = env.reset(seed=first["seed"] + 200_000 + first["episode"])
+    np.testing.assert_allclose(obs, data["observations"][0], atol=1e-5)
+    total = sum(env.step(a)[1] for a in data["actions"][: data["episode_lengths"][0]])
+    assert total == pytest.approx(data["episode_returns"][0], rel=1e-3, abs=1e-2)
+    # the shipped actor checkpoint and the per-seed run folder
+    checkpoint = torch.load(folder / "experts" / env_id / "model.pt", weights_only=True)
+    assert checkpoint["args"]["env_id"] == env_id and "actor" in checkpoint
+    run_dir = folder / "runs" / "experts" / env_id / "seed_1"
+    assert (run_dir / "checkpoint.pt").exists() and list(run_dir.glob("events.out.tfevents.*"))
+
+
+def test_resume_skips_a_finished_seed(tiny_experts):
+    folder = tiny_experts("LunarLanderContinuous-v3")
+    finished = folder / "runs" / "experts" / "LunarLanderContinuous-v3" / "seed_1" / "checkpoint.pt"
+    before = finished.stat().st_mtime_ns
+    result = run_script(folder, "generate_experts.py", "--env-id", "LunarLanderContinuous-v3", *TINY_EXPERT_FLAGS[2:],
+                        "--num-seeds", 2, "--overwrite")  # fmt: skip
+    assert "seed 1] already trained and rolled out: skipped" in result.stdout
+    assert finished.stat().st_mtime_ns == before
+    meta = json.loads((folder / "experts" / "LunarLanderContinuous-v3.json").read_text())
+    assert meta["seeds"] == [1, 2] and len(meta["per_seed"]) == 2
+
+
+def test_unknown_env_id(tmp_path):
+    result = run_script(tmp_path, "generate_experts.py", "--env-id", "NoSuchEnv-v0", check=False)
+    assert_input_error(result, "--env-id", "NoSuchEnv-v0")
+
+
+def test_existing_experts_file_is_not_overwritten(tmp_path):
+    (tmp_path / "experts").mkdir()
+    existing = tmp_path / "experts" / "Hopper-v5.npz"
+    existing.write_bytes(b"keep me")
+    result = run_script(tmp_path, "generate_experts.py", "--env-id", "Hopper-v5", *TINY_EXPERT_FLAGS, check=False)
+    assert_input_error(result, "experts/Hopper-v5.npz", "--overwrite")
+    assert existing.read_bytes() == b"keep me"
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_flag_value(tmp_path):
+    result = run_script(tmp_path, "generate_experts.py", "--num-seeds", 0, check=False)
+    assert_input_error(result, "--num-seeds")
+
+
+def replay_buffer_after(tmp_path, env_id, steps, *flags):
+    """Run random actions only (learning never starts) and return the saved replay buffer and episode lengths."""
+    run_script(tmp_path, "generate_experts.py", "--env-id", env_id, "--num-seeds", 1, "--total-timesteps", steps,
+               "--learning-starts", steps + 1, "--rollout-episodes", 1, "--num-expert-episodes", 1, *flags)  # fmt: skip
+    run_dir = tmp_path / "runs" / "experts" / env_id / "seed_1"
+    buffer = torch.load(run_dir / "checkpoint.pt", weights_only=False)["replay_buffer"]
+    with open(run_dir / "episodes.csv") as file:
+        lengths = [int(row["length"]) for row in csv.DictReader(file)]
+    return {key: value.numpy() if torch.is_tensor(value) else value for key, value in buffer.items()}, lengths
+
+
+def test_truncation_is_not_termination_and_no_transition_crosses_a_reset(tmp_path):
+    # HalfCheetah never terminates: its episodes are truncated at 1000 steps by the time limit
+    buffer, lengths = replay_buffer_after(tmp_path, "HalfCheetah-v5", 1100)
+    assert lengths == [1000] and buffer["size"] == 1100
+    assert not buffer["terminations"].any()  # the truncated step keeps its bootstrap
+    continuing = np.ones(1099, dtype=bool)
+    continuing[999] = False  # transition 999 is the last of episode 1; 1000 starts episode 2
+    np.testing.assert_array_equal(buffer["obs"][1:][continuing], buffer["next_obs"][:-1][continuing])
+    assert not np.allclose(buffer["obs"][1000], buffer["next_obs"][999])
+    # episode 1 starts from reset(seed), episode 2 from the next reset of the same generator
+    env = gym.make("HalfCheetah-v5")
+    np.testing.assert_allclose(buffer["obs"][0], env.reset(seed=1)[0], atol=1e-6)
+    np.testing.assert_allclose(buffer["obs"][1000], env.reset()[0], atol=1e-6)
+
+
+def test_termination_ends_the_episode_and_the_bootstrap(tmp_path):
+    # random actions make Hopper fall within a few dozen steps: real terminations
+    buffer, lengths = replay_buffer_after(tmp_path, "Hopper-v5", 300, "--reseed-every", 2)
+    ends = np.cumsum(lengths) - 1  # index of each finished episode's last transition
+    assert len(lengths) >= 3 and all(length < 1000 for length in lengths)
+    expected = np.zeros(buffer["size"], dtype=bool)
+    expected[ends] = True
+    np.testing.assert_array_equal(buffer["terminations"].astype(bool), expected)
+    for end in ends[ends < buffer["size"] - 1]:
+        assert not np.allclose(buffer["obs"][end + 1], buffer["next_obs"][end])
+    # reseed protocol: with --reseed-every 2, episode 3 starts from reset(seed=seed + 1)
+    env = gym.make("Hopper-v5")
+    np.testing.assert_allclose(buffer["obs"][ends[1] + 1], env.reset(seed=2)[0], atol=1e-6)
+
+
+def test_load_experts_accepts_other_tools_dtypes(tmp_path):
+    lengths = np.array([3, 2])
+    path = tmp_path / "foreign.npz"
+    np.savez(path, observations=np.zeros((5, 4)), actions=np.zeros((5, 2)), next_observations=np.ones((5, 4)),
+             terminations=np.array([0, 0, 1, 0, 0]), episode_returns=np.array([1, 2]),
+             episode_lengths=lengths.astype(np.float64), episode_starts=np.array([0, 3], dtype=np.int32))  # fmt: skip
+    data = load_experts(str(path), 4, 2)
+    assert set(data) == set(EXPERT_KEYS) and data["observations"].dtype == np.float32
+    assert data["episode_lengths"].dtype == np.int64 and data["terminations"].tolist() == [0, 0, 1, 0, 0]

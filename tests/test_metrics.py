@@ -1,0 +1,87 @@
+"""evaluate.py's metrics on hand-computed sequences (ALGORITHM.md section 6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from evaluate import convergence_episode, expert_surpassing_rate, mean_and_sd, normalized_return, reward_sd
+
+
+def test_expert_surpassing_rate_counts_strictly_greater():
+    assert expert_surpassing_rate([1, 2, 3, 4], 2.5) == 50.0
+    # returns exactly equal to the expert mean do not surpass it
+    assert expert_surpassing_rate([5, 5, 5, 6], 5.0) == 25.0
+    assert expert_surpassing_rate([5.0] * 10, 5.0) == 0.0
+    assert expert_surpassing_rate([-1, -2], -3) == 100.0
+
+
+def test_reward_sd_is_the_population_sd():
+    assert reward_sd([2, 4, 4, 4, 5, 5, 7, 9]) == pytest.approx(2.0)  # sample SD would be 2.138
+    assert reward_sd([3.0] * 7) == 0.0
+
+
+def test_mean_and_sd_population():
+    assert mean_and_sd([1, 3]) == (2.0, 1.0)
+    mean, sd = mean_and_sd([10.0])
+    assert (mean, sd) == (10.0, 0.0)
+
+
+def test_empty_inputs_are_rejected():
+    with pytest.raises(ValueError):
+        reward_sd([])
+    with pytest.raises(ValueError):
+        expert_surpassing_rate([], 1.0)
+
+
+def test_normalized_return():
+    assert normalized_return(150.0, 200.0) == 0.75
+    assert math.isnan(normalized_return(1.0, 0.0))
+
+
+def test_convergence_all_equal_is_undefined():
+    assert convergence_episode([7.0] * 50, window=20) is None  # F == m_W: no improvement
+
+
+def test_convergence_fewer_episodes_than_window():
+    assert convergence_episode(list(range(19)), window=20) is None
+
+
+def test_convergence_no_improvement():
+    assert convergence_episode(list(range(100, 0, -1)), window=10) is None
+
+
+def test_convergence_step_curve():
+    # 10 episodes at 0, then 30 at 100, W = 5: m_5 = 0, F = mean(last 5) = 100, tau = 90.
+    # m_e = 100 * (e - 10) / 5 for e in 11..15, so m_15 = 100 is the first >= 90 and stays there.
+    returns = [0.0] * 10 + [100.0] * 30
+    assert convergence_episode(returns, window=5) == 15
+
+
+def test_convergence_dip_after_converging_moves_it_later():
+    # converged at 15 as above, then a dip at episodes 26-27 drags m_e below tau until the dip leaves the window
+    returns = [0.0] * 10 + [100.0] * 15 + [0.0] * 2 + [100.0] * 23
+    # F = mean(last 5) = 100, tau = 90; m_e < 90 for e = 26..31 (the window holds a dip), m_32 = 100
+    trailing = [np.mean(returns[e - 5 : e]) for e in range(5, len(returns) + 1)]
+    assert min(trailing[25 - 4 : 31 - 4 + 1]) < 90 and trailing[32 - 5] >= 90
+    assert convergence_episode(returns, window=5) == 32
+
+
+def test_convergence_linear_ramp_by_hand():
+    # R_e = e for e = 1..20, W = 4, E = 20: m_e = e - 1.5, m_4 = 2.5, F = mean(R_17..20) = 18.5,
+    # tau = 2.5 + 0.9 * 16 = 16.9, first m_e >= 16.9 is e = 19 (m_19 = 17.5)
+    assert convergence_episode(list(range(1, 21)), window=4) == 19
+
+
+def test_convergence_final_window_uses_ten_percent_when_longer():
+    # E = 300, W = 20: F is the mean of the last 30 returns, not 20
+    returns = [0.0] * 100 + [100.0] * 170 + [40.0] * 30
+    # F = 40 -> tau = 36: m_e >= 36 from e = 108 (m = 100 * 8/20 = 40) on, and the final plateau has m = 40
+    assert convergence_episode(returns, window=20) == 108
+
+
+def test_convergence_never_settling_is_undefined():
+    # W = 2, E = 30, so F is the mean of the last 3 returns = 66.7 and tau = 60,
+    # but the last trailing mean m_30 = mean(100, 0) = 50 is below it: no episode qualifies
+    returns = [0.0] * 27 + [100.0, 100.0, 0.0]
+    assert convergence_episode(returns, window=2) is None
