@@ -400,8 +400,8 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
                 # theta^- <- tau theta + (1 - tau) theta^-
                 torch._foreach_lerp_(q_target_params, q_params, tau)
 
-            if global_step % 1000 == 0:
-                sps = int((global_step - interval_step) / (time.time() - interval_time))  # over the last 1000 steps
+            if global_step % 100 == 0:
+                sps = int((global_step - interval_step) / (time.time() - interval_time))  # over the last 100 steps
                 interval_step, interval_time = global_step, time.time()
                 writer.add_scalar("losses/qf_loss", qf_loss.item(), global_step)
                 writer.add_scalar("losses/qf_values", q_values.mean().item(), global_step)

@@ -1,7 +1,7 @@
 """Steady-state training throughput (env steps/s, one update per env step) of a training script.
 
 Runs the real script for `--learning-starts + --steps` steps and reads the `charts/SPS` scalars it logs
-every 1000 steps, each the rate over the preceding 1000 steps. Only intervals after the first
+every 100 steps, each the rate over the preceding 100 steps. Only intervals after the first
 `--warmup` learning steps count. Prints the median and the spread.
 
     python benchmarks/throughput.py --script generate_experts.py --env-id Hopper-v5
@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import glob
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import tyro
@@ -37,21 +38,22 @@ class Args:
     """learning steps not counted"""
     torch_threads: int = 0
     """torch threads (0: torch's own)"""
-    extra: list[str] = field(default_factory=list)
-    """more flags for the script, e.g. --extra --disc-hidden-dim 64"""
+    expert_path: str = ""
+    """experts file for the GAIL scripts (default: experts/<env-id>.npz of this repo)"""
+    extra: str = ""
+    """more flags for the script, in one string, e.g. --extra="--disc-hidden-dim 64" """
 
 
 def main(args: Args) -> None:
     work = tempfile.mkdtemp(prefix="throughput_")
     command = [sys.executable, os.path.join(ROOT, args.script), "--env-id", args.env_id,
                "--learning-starts", str(args.learning_starts), "--total-timesteps", str(args.learning_starts + args.steps),
-               "--torch-threads", str(args.torch_threads), "--exp-name", "throughput", *args.extra]  # fmt: skip
+               "--torch-threads", str(args.torch_threads), "--exp-name", "throughput", *shlex.split(args.extra)]  # fmt: skip
     if args.script == "generate_experts.py":
         command += ["--num-seeds", "1", "--rollout-episodes", "1", "--num-expert-episodes", "1", "--output-dir", work]
     else:
         command += ["--eval-episodes", "0"]
-        if not any(flag.startswith("--expert-path") for flag in args.extra):
-            command += ["--expert-path", os.path.join(ROOT, "experts", f"{args.env_id}.npz")]
+        command += ["--expert-path", os.path.abspath(args.expert_path or os.path.join(ROOT, "experts", f"{args.env_id}.npz"))]
     print(" ".join(command), flush=True)
     subprocess.run(command, cwd=work, check=True, stdout=subprocess.DEVNULL)
 
@@ -61,7 +63,7 @@ def main(args: Args) -> None:
     accumulator = EventAccumulator(os.path.dirname(event_files[0]))
     accumulator.Reload()
     sps = np.array([e.value for e in accumulator.Scalars("charts/SPS") if e.step > args.learning_starts + args.warmup])
-    print(f"{args.script} on {args.env_id}: {np.median(sps):.0f} env-steps/s median over {len(sps)} intervals of 1000 steps "
+    print(f"{args.script} on {args.env_id}: {np.median(sps):.0f} env-steps/s median over {len(sps)} intervals of 100 steps "
           f"(min {sps.min():.0f}, max {sps.max():.0f})")  # fmt: skip
 
 

@@ -1,0 +1,469 @@
+"""TD3-SAC-GAIL with a fixed exploration weight (ALGORITHM.md sections 2-4).
+
+GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
+exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
+Here w is a constant. `diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
+
+    python td3_sac_gail_fixed.py --env-id Hopper-v5
+    python td3_sac_gail_fixed.py --env-id Hopper-v5 --alpha 0 --exploration-weight 0          # TD3-GAIL
+    python td3_sac_gail_fixed.py --env-id Hopper-v5 --target-noise 0 --exploration-noise 0 --policy-frequency 1  # SAC-GAIL
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+import evaluate
+from evaluate import InputError, fail, load_experts, make_checked_env, write_json_atomic
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    env_id: str = "Hopper-v5"
+    """the id of the environment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_threads: int = 0
+    """torch threads (0: torch's own; sweeps use 1 per worker)"""
+    cuda: bool = True
+    """use a GPU when one is present"""
+    expert_path: Optional[str] = None
+    """the experts .npz (default: experts/<env-id>.npz)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps"""
+    total_episodes: int = 0
+    """stop after this many episodes instead (0: unused; the paper trains 2000)"""
+    buffer_size: int = 1_000_000
+    """the replay memory buffer size"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    tau: float = 0.005
+    """target smoothing coefficient"""
+    batch_size: int = 256
+    """the batch size B, for the critic, the actor and each side of the discriminator"""
+    learning_starts: int = 5000
+    """steps of uniform random actions before learning starts"""
+    policy_lr: float = 3e-4
+    """the learning rate of the actor"""
+    q_lr: float = 1e-3
+    """the learning rate of the twin critics"""
+    disc_lr: float = 3e-4
+    """the learning rate of the discriminator"""
+    policy_frequency: int = 2
+    """the actor (and the targets) update once every this many critic updates (TD3's delay)"""
+    disc_frequency: int = 1
+    """the discriminator updates once every this many steps"""
+    exploration_noise: float = 0.1
+    """sigma_explore: std of the Gaussian noise added to sampled actions, times the action scale"""
+    target_noise: float = 0.2
+    """sigma_target: std of the target policy smoothing noise"""
+    noise_clip: float = 0.5
+    """c: the clip of the target policy smoothing noise"""
+    alpha: float = 1e-3
+    """the entropy coefficient alpha (the paper's best of 1e-4 .. 1e-2)"""
+    hidden_dim: int = 256
+    """width of the two hidden layers of the actor and the critics"""
+    disc_hidden_dim: int = 100
+    """width of the two hidden layers of the discriminator"""
+    gradient_penalty: float = 10.0
+    """lambda_gp, the weight of the gradient penalty on interpolates (0: off)"""
+    reward_type: Optional[Literal["gail", "airl"]] = None
+    """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
+    exploration_weight: float = 0.1
+    """w, the constant weight of the exploration signal R^E"""
+    reseed_every: int = 10
+    """reset the environment with a new seed every this many episodes (paper section III-A)"""
+    eval_episodes: int = 100
+    """deterministic test episodes at the end (0: skip)"""
+
+
+def make_env(env_id: str):
+    env = make_checked_env(env_id)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    return env
+
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+class Actor(nn.Module):
+    """Squashed Gaussian pi(a|s): a = tanh(u) * scale + bias, u ~ N(mean, std)."""
+
+    def __init__(self, env, hidden_dim: int):
+        super().__init__()
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU())
+        self.mean = nn.Linear(hidden_dim, act_dim)
+        self.log_std = nn.Linear(hidden_dim, act_dim)
+        high, low = env.action_space.high, env.action_space.low
+        self.register_buffer("action_scale", torch.tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def forward(self, obs):
+        """A reparameterised sample a ~ pi(.|s) and log pi(a|s), tanh correction included."""
+        hidden = self.trunk(obs)
+        mean = self.mean(hidden)
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(self.log_std(hidden)) + 1)
+        noise = torch.randn_like(mean)
+        pre_tanh = mean + log_std.exp() * noise
+        # log N(u; mean, std) - log|d a / d u|, with log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
+        log_prob = -0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)
+        log_prob = log_prob - 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh)) - self.action_scale.log()
+        return torch.tanh(pre_tanh) * self.action_scale + self.action_bias, log_prob.sum(-1)
+
+    def deterministic(self, obs):
+        return torch.tanh(self.mean(self.trunk(obs))) * self.action_scale + self.action_bias
+
+
+class VectorizedLinear(nn.Module):
+    """`ensemble_size` independent linear layers applied in one batched matmul (as in CORL)."""
+
+    def __init__(self, in_features: int, out_features: int, ensemble_size: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(ensemble_size, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(ensemble_size, 1, out_features))
+        bound = 1 / math.sqrt(in_features)  # nn.Linear's default init, per member
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x):  # (E, B, in) -> (E, B, out)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class TwinCritic(nn.Module):
+    """Q_theta1 and Q_theta2 fused: both first layers are one Linear(in, 2 * hidden) on the shared input
+    (s, a), and the later layers a two-member ensemble, one baddbmm each for both critics."""
+
+    def __init__(self, env, hidden_dim: int):
+        super().__init__()
+        in_dim = env.observation_space.shape[0] + env.action_space.shape[0]
+        self.hidden_dim = hidden_dim
+        self.input_layer = nn.Linear(in_dim, 2 * hidden_dim)
+        self.hidden_layer = VectorizedLinear(hidden_dim, hidden_dim, 2)
+        self.output_layer = VectorizedLinear(hidden_dim, 1, 2)
+
+    def forward(self, obs, action):  # -> (2, B): Q_1 and Q_2
+        hidden = torch.relu(self.input_layer(torch.cat([obs, action], -1)))
+        hidden = hidden.view(-1, 2, self.hidden_dim).transpose(0, 1)  # (B, 2H) -> (2, B, H)
+        hidden = torch.relu(self.hidden_layer(hidden))
+        return self.output_layer(hidden).squeeze(-1)
+
+
+class Discriminator(nn.Module):
+    """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice]."""
+
+    def __init__(self, expert_obs, expert_actions, hidden_dim: int):
+        super().__init__()
+        expert_inputs = torch.cat([expert_obs, expert_actions], -1)
+        self.register_buffer("input_mean", expert_inputs.mean(0))
+        self.register_buffer("input_std", expert_inputs.std(0).clamp(min=1e-2))  # [choice] floor for constant dims
+        self.net = nn.Sequential(
+            nn.Linear(expert_inputs.shape[1], hidden_dim), nn.ReLU(),
+            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
+            nn.Linear(hidden_dim, 1),
+        )  # fmt: skip
+
+    def normalize(self, obs, action):
+        return (torch.cat([obs, action], -1) - self.input_mean) / self.input_std
+
+    def forward(self, inputs):  # standardised (s, a) -> logit
+        return self.net(inputs).squeeze(-1)
+
+
+class ReplayBuffer:
+    """(s, a, s', terminated) in preallocated numpy arrays; sampled through torch views of them.
+    No rewards: R^I is computed from the current discriminator each time a batch is sampled."""
+
+    KEYS = ("obs", "actions", "next_obs", "terminations")
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device):
+        self.capacity, self.size, self.pos, self.device = capacity, 0, 0, device
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.terminations = np.zeros(capacity, dtype=np.float32)
+        self.views = [torch.from_numpy(getattr(self, key)) for key in self.KEYS]
+
+    def add(self, obs, action, next_obs, terminated):
+        i = self.pos
+        self.obs[i], self.actions[i], self.next_obs[i], self.terminations[i] = obs, action, next_obs, terminated
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int):
+        idx = torch.randint(self.size, (batch_size,))
+        return [view[idx].to(self.device) for view in self.views]
+
+
+def imitation_reward(logits, reward_type: str):
+    """R^I from D's logit: gail = -log(1 - D) = softplus(logit); airl = log D - log(1 - D) = logit."""
+    return F.softplus(logits) if reward_type == "gail" else logits
+
+
+def exploration_reward(log_prob):
+    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice]."""
+    entropy = -log_prob
+    return (entropy - entropy.mean()) / (entropy.std() + 1e-8)
+
+
+def check_args(args: Args) -> None:
+    """One-line errors for invalid settings, before anything is built."""
+    checks = [
+        (args.alpha >= 0, "--alpha must be >= 0"),
+        (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
+        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
+        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
+        (args.batch_size >= 2, "--batch-size must be >= 2"),
+        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
+        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
+        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
+        (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
+        (args.gradient_penalty >= 0, "--gradient-penalty must be >= 0"),
+        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
+        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
+        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
+        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise InputError(message)
+
+
+def load_expert_data(args: Args, env) -> dict[str, np.ndarray]:
+    path = args.expert_path
+    if not os.path.exists(path):
+        folder = os.path.dirname(path) or "."
+        command = f"python generate_experts.py --env-id {args.env_id}"
+        if os.path.basename(path) != f"{args.env_id}.npz":
+            command += f" --output-dir {folder}, then rename {folder}/{args.env_id}.npz to {path}"
+        elif os.path.normpath(folder) != "experts":
+            command += f" --output-dir {folder}"
+        raise InputError(f"--expert-path {path}: experts file not found; make it with: {command}")
+    return load_experts(path, env.observation_space.shape[0], env.action_space.shape[0])
+
+
+def main(args: Args) -> None:
+    if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
+        args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
+    if args.expert_path is None:
+        args.expert_path = os.path.join("experts", f"{args.env_id}.npz")
+    check_args(args)
+    env = make_env(args.env_id)
+    expert = load_expert_data(args, env)
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join("runs", run_name)
+    os.makedirs(run_dir, exist_ok=True)
+    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
+
+    # seeding: python, numpy, torch, the env and its action space
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.use_deterministic_algorithms(True)
+    if args.torch_threads > 0:
+        torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    env.action_space.seed(args.seed)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    action_low = torch.as_tensor(env.action_space.low, device=device)
+    action_high = torch.as_tensor(env.action_space.high, device=device)
+
+    # 2. networks
+    actor = Actor(env, args.hidden_dim).to(device)
+    qf = TwinCritic(env, args.hidden_dim).to(device)
+    qf_target = TwinCritic(env, args.hidden_dim).to(device)
+    qf_target.load_state_dict(qf.state_dict())
+    qf_target.requires_grad_(False)
+    expert_obs = torch.as_tensor(expert["observations"], device=device)
+    expert_actions = torch.as_tensor(expert["actions"], device=device)
+    expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
+    disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
+    fused = device.type in ("cpu", "cuda")
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.policy_lr, fused=fused)
+    q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
+    disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr, fused=fused)
+    rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
+
+    # hot-loop constants, read once
+    gamma, tau, batch_size, alpha = args.gamma, args.tau, args.batch_size, args.alpha
+    policy_frequency, disc_frequency, learning_starts = args.policy_frequency, args.disc_frequency, args.learning_starts
+    gradient_penalty, reward_type, num_expert = args.gradient_penalty, args.reward_type, expert_obs.shape[0]
+    exploration_std = args.exploration_noise * actor.action_scale
+    target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
+    exploration_weight = args.exploration_weight  # w
+    q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
+    ones, zeros = torch.ones(batch_size, device=device), torch.zeros(batch_size, device=device)
+    disc_labels = torch.cat([ones, zeros])
+
+    csv_file = open(os.path.join(run_dir, "episodes.csv"), "w", newline="")
+    episode_log = csv.writer(csv_file)
+    episode_log.writerow(["episode", "global_step", "return", "length", "exploration_weight"])
+    training_returns = []
+
+    def done_training():
+        return episode >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
+
+    global_step, episode, reseeds = 0, 0, 0
+    actor_loss, disc_loss, disc_logits = torch.zeros(()), torch.zeros(()), torch.zeros(2 * batch_size)
+    obs, _ = env.reset(seed=args.seed)
+    last_print = log_time = time.time()
+    print_step = log_step = 0
+    while not done_training():
+        # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
+        if global_step < learning_starts:
+            action = env.action_space.sample()
+        else:
+            with torch.no_grad():
+                action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device))[0]
+                action = (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
+        next_obs, _, terminated, truncated, info = env.step(action)
+        global_step += 1
+        # s' is the true last observation: we reset by hand, so nothing crosses an episode boundary,
+        # and only termination (not truncation) cuts the bootstrap
+        rb.add(obs, action, next_obs, terminated)
+        obs = next_obs
+
+        if global_step > learning_starts:
+            # 1. discriminator: BCE(D(expert) -> 1, D(policy) -> 0) + lambda_gp * GP on interpolates
+            if global_step % disc_frequency == 0:
+                expert_idx = torch.randint(num_expert, (batch_size,), device=device)
+                policy_obs, policy_actions = rb.sample(batch_size)[:2]
+                expert_inputs = disc.normalize(expert_obs[expert_idx], expert_actions[expert_idx])
+                policy_inputs = disc.normalize(policy_obs, policy_actions)
+                disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
+                disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
+                if gradient_penalty > 0:  # as in DAC: (||grad_x D(x)|| - 1)^2 at x between expert and policy
+                    mix = torch.rand(batch_size, 1, device=device)
+                    interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
+                    grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
+                    disc_loss = disc_loss + gradient_penalty * (grad.norm(dim=1) - 1).pow(2).mean()
+                disc_optimizer.zero_grad(set_to_none=True)
+                disc_loss.backward()
+                disc_optimizer.step()
+
+            # 2. a replay batch; the actor runs once on s and s' (with gradients on actor steps)
+            b_obs, b_actions, b_next_obs, b_terminations = rb.sample(batch_size)
+            actor_step = global_step % policy_frequency == 0
+            with torch.set_grad_enabled(actor_step):
+                sampled_actions, sampled_log_prob = actor(torch.cat([b_obs, b_next_obs]))
+            with torch.no_grad():
+                # 3. R^I from the current D at sample time
+                rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
+                # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s)
+                rewards_exploration = exploration_reward(sampled_log_prob[:batch_size].detach())
+                # 5. R^A = (1 - w) R^I + w R^E
+                rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
+                # 6. y = R^A + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
+                next_actions, next_log_prob = sampled_actions[batch_size:].detach(), sampled_log_prob[batch_size:].detach()
+                smoothing = (torch.randn_like(next_actions) * target_std).clamp(-noise_clip, noise_clip) * action_scale
+                next_actions = (next_actions + smoothing).clamp(action_low, action_high)
+                next_q = qf_target(b_next_obs, next_actions).min(0).values - alpha * next_log_prob
+                target_q = rewards + gamma * (1.0 - b_terminations) * next_q
+
+            # 7. critic loss: sum_j MSE(Q_j(s, a), y)
+            q_values = qf(b_obs, b_actions)
+            qf_loss = (q_values - target_q).pow(2).mean(1).sum()
+            q_optimizer.zero_grad(set_to_none=True)
+            qf_loss.backward()
+            q_optimizer.step()
+
+            # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
+            if actor_step:
+                qf.requires_grad_(False)
+                pi_actions, log_prob = sampled_actions[:batch_size], sampled_log_prob[:batch_size]
+                actor_loss = (alpha * log_prob - qf(b_obs, pi_actions).min(0).values).mean()
+                actor_optimizer.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                actor_optimizer.step()
+                qf.requires_grad_(True)
+                # theta^- <- tau theta + (1 - tau) theta^-
+                torch._foreach_lerp_(q_target_params, q_params, tau)
+
+            if global_step % 100 == 0:
+                sps = int((global_step - log_step) / (time.time() - log_time))  # over the last 100 steps
+                log_step, log_time = global_step, time.time()
+                writer.add_scalar("charts/SPS", sps, global_step)
+                writer.add_scalar("losses/qf_loss", qf_loss.item(), global_step)
+                writer.add_scalar("losses/qf_values", q_values.mean().item(), global_step)
+                writer.add_scalar("losses/actor_loss", actor_loss.item(), global_step)
+                writer.add_scalar("losses/disc_loss", disc_loss.item(), global_step)
+                writer.add_scalar("disc/expert_accuracy", (disc_logits[:batch_size] > 0).float().mean().item(), global_step)
+                writer.add_scalar("disc/policy_accuracy", (disc_logits[batch_size:] < 0).float().mean().item(), global_step)
+                writer.add_scalar("rewards/imitation", rewards_imitation.mean().item(), global_step)
+                writer.add_scalar("rewards/exploration", rewards_exploration.mean().item(), global_step)
+                writer.add_scalar("rewards/learning_signal", rewards.mean().item(), global_step)
+                writer.add_scalar("charts/exploration_weight", exploration_weight, global_step)
+
+        if terminated or truncated:
+            episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
+            episode += 1
+            training_returns.append(episode_return)
+            writer.add_scalar("charts/episodic_return", episode_return, global_step)
+            writer.add_scalar("charts/episodic_length", episode_length, global_step)
+            episode_log.writerow([episode, global_step, episode_return, episode_length, exploration_weight])
+            # reseed protocol: every reseed_every episodes the env restarts from seed + #reseeds
+            if episode % args.reseed_every == 0:
+                reseeds += 1
+                obs, _ = env.reset(seed=args.seed + reseeds)
+            else:
+                obs, _ = env.reset()
+
+        if time.time() - last_print >= 10:
+            sps = (global_step - print_step) / (time.time() - last_print)
+            last_print, print_step = time.time(), global_step
+            last = f"{training_returns[-1]:.1f}" if training_returns else "-"
+            print(f"step {global_step} | {sps:.0f} steps/s | {episode} episodes | last return {last} | "
+                  f"w {exploration_weight:.3f}", flush=True)  # fmt: skip
+
+    csv_file.close()
+    env.close()
+    model_path = os.path.join(run_dir, "model.pt")
+    torch.save({
+        "actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
+        "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
+        "exploration_weight": exploration_weight, "args": asdict(args),
+    }, model_path)  # fmt: skip
+
+    # evaluation: the shared test protocol of evaluate.py
+    if args.eval_episodes > 0:
+        actor.cpu().eval()
+        policy = lambda o: actor.deterministic(torch.as_tensor(o, dtype=torch.float32)).detach().numpy()  # noqa: E731
+        with torch.no_grad():
+            returns = evaluate.run_test_episodes(policy, args.env_id, args.seed, args.eval_episodes)
+        report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
+        report["convergence_episode"] = evaluate.convergence_episode(training_returns)
+        write_json_atomic(os.path.join(run_dir, "eval.json"), report)
+        writer.add_scalar("eval/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)
+        writer.add_scalar("eval/mean_return", report["mean_return"], global_step)
+        print(f"test: {evaluate.format_report(report)}", flush=True)
+    writer.close()
+    print(f"run folder: {run_dir}", flush=True)
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        main(cli_args)
+    except InputError as error:
+        fail(str(error))

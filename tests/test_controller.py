@@ -1,0 +1,82 @@
+"""The adaptive controller on constructed inputs (ALGORITHM.md section 5)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from td3_sac_gail_adaptive import learning_progress, learning_signal, next_exploration_weight
+
+DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5)
+
+
+def test_stalled_progress_raises_the_weight():
+    assert next_exploration_weight(0.1, 0.0, **DEFAULTS) == pytest.approx(0.11)  # eta * tanh(1) = 0.038 -> bound 0.01
+
+
+def test_regression_raises_the_weight():
+    assert next_exploration_weight(0.1, -2.0, **DEFAULTS) > 0.1
+
+
+def test_progress_above_target_lowers_the_weight():
+    assert next_exploration_weight(0.1, 0.5, **DEFAULTS) == pytest.approx(0.09)
+
+
+def test_progress_at_target_keeps_the_weight():
+    assert next_exploration_weight(0.2, 0.1, **DEFAULTS) == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("progress", np.linspace(-3, 3, 25))
+@pytest.mark.parametrize("weight", [0.0, 0.005, 0.1, 0.495, 0.5])
+def test_step_and_bounds_hold(weight, progress):
+    new = next_exploration_weight(weight, progress, **DEFAULTS)
+    assert abs(new - weight) <= 0.01 + 1e-12
+    assert 0.0 <= new <= 0.5
+
+
+def test_bounds_clip_at_both_ends():
+    assert next_exploration_weight(0.5, -5.0, **DEFAULTS) == 0.5
+    assert next_exploration_weight(0.0, 5.0, **DEFAULTS) == 0.0
+    assert next_exploration_weight(0.3, 0.0, **{**DEFAULTS, "max_weight": 0.305}) == 0.305
+
+
+def test_inf_removes_the_step_bound():
+    unbounded = {**DEFAULTS, "max_change": math.inf}
+    # the change is then eta * g = 0.05 * tanh((0.1 - p) / 0.1)
+    assert next_exploration_weight(0.1, 0.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(1.0))
+    assert next_exploration_weight(0.1, 1.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(-9.0))
+    assert next_exploration_weight(0.49, -1.0, **unbounded) == 0.5  # the bounds still hold
+
+
+def test_learning_signal_direction_and_range():
+    assert learning_signal(0.0, 0.1) == pytest.approx(math.tanh(1.0))
+    assert learning_signal(0.1, 0.1) == 0.0
+    assert learning_signal(1.0, 0.1) < 0 < learning_signal(-1.0, 0.1)
+    assert -1 <= learning_signal(100.0, 0.1) <= 1
+
+
+def test_learning_progress_sign():
+    previous = torch.tensor([0.0, 1.0, 0.0, 1.0])
+    assert learning_progress(previous + 1.0, previous) > 0
+    assert learning_progress(previous - 1.0, previous) < 0
+    assert learning_progress(previous, previous) == 0.0
+
+
+def test_learning_progress_by_hand():
+    # recent mean 3, previous mean 1, pooled [2, 4, 0, 2] has population std sqrt(2)
+    assert learning_progress(np.array([2.0, 4.0]), np.array([0.0, 2.0])) == pytest.approx(2 / math.sqrt(2), rel=1e-6)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 250.0])
+@pytest.mark.parametrize("shift", [-100.0, 0.0, 7.0])
+def test_learning_progress_does_not_depend_on_the_signal_scale(scale, shift):
+    rng = np.random.default_rng(0)
+    previous, recent = rng.normal(0.0, 1.0, 1000), rng.normal(0.3, 1.0, 1000)
+    reference = learning_progress(recent, previous)
+    # exact up to the + 1e-8 in the denominator, which is 1e-5 of a std of 1e-3
+    assert learning_progress(recent * scale + shift, previous * scale + shift) == pytest.approx(reference, rel=1e-4)
+
+
+def test_learning_progress_of_constant_windows_is_finite():
+    assert learning_progress(np.ones(10), np.ones(10)) == 0.0
