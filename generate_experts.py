@@ -505,6 +505,7 @@ def run_seeds(args: Args, seeds: list[int]) -> None:
     if args.torch_threads > 0:
         torch.set_num_threads(args.torch_threads)
     torch.use_deterministic_algorithms(True)
+    torch.set_flush_denormal(True)  # denormal floats cost ~100x on x86 CPUs; tiny gradients and Adam moments underflow into them
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     for seed in seeds:
         run_dir = seed_dir(args, seed)

@@ -337,6 +337,7 @@ def main(args: Args) -> None:
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.use_deterministic_algorithms(True)
+    torch.set_flush_denormal(True)  # denormal floats cost ~100x on x86 CPUs; tiny gradients and Adam moments underflow into them
     if args.torch_threads > 0:
         torch.set_num_threads(args.torch_threads)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
