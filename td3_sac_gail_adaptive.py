@@ -236,9 +236,7 @@ def exploration_reward(log_prob):
     return (entropy - entropy.mean()) / (entropy.std() + 1e-8)
 
 
-# ---------------------------------------------------------------------------------------------------
 # The adaptive controller (ALGORITHM.md section 5)
-# ---------------------------------------------------------------------------------------------------
 
 
 def learning_progress(recent, previous) -> float:

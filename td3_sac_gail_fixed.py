@@ -2,7 +2,8 @@
 
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
 exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
-Here w is a constant. `diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
+Here w is a constant.
+`diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
 
     python td3_sac_gail_fixed.py --env-id Hopper-v5
     python td3_sac_gail_fixed.py --env-id Hopper-v5 --alpha 0 --exploration-weight 0          # TD3-GAIL
