@@ -335,7 +335,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
         csv.writer(file).writerows([["episode", "global_step", "return", "length"], *rows])
     csv_file = open(csv_path, "a", newline="")
     episode_log = csv.writer(csv_file)
-    writer = SummaryWriter(run_dir, purge_step=global_step if resumed else None)
+    writer = SummaryWriter(run_dir, purge_step=global_step + 1 if resumed else None)
     if not resumed:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
 
@@ -415,8 +415,8 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
             writer.add_scalar("charts/episodic_return", last_return, global_step)
             writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
             episode_log.writerow([episode, global_step, last_return, int(info["episode"]["l"])])
+            csv_file.flush()
             if STOP_REQUESTED or global_step - last_checkpoint_step >= args.checkpoint_every:
-                csv_file.flush()
                 writer.flush()
                 save_checkpoint()
                 last_checkpoint_step = global_step

@@ -16,6 +16,7 @@ import json
 import math
 import os
 import random
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -31,6 +32,9 @@ from torch.utils.tensorboard import SummaryWriter
 
 import evaluate
 from evaluate import InputError, fail, load_experts, make_checked_env, write_json_atomic
+
+CHECKPOINT_FORMAT = 1
+SCRIPT = os.path.basename(__file__)
 
 
 @dataclass
@@ -105,6 +109,10 @@ class Args:
     """reset the environment with a new seed every this many episodes (paper section III-A)"""
     eval_episodes: int = 100
     """deterministic test episodes at the end (0: skip)"""
+    checkpoint_every: int = 50_000
+    """save a resumable checkpoint every this many steps (at the next episode end), and on SIGINT/SIGTERM"""
+    resume: Optional[str] = None
+    """continue the run in this folder (runs/<run_name>) with the settings it was started with"""
 
 
 def make_env(env_id: str):
@@ -224,6 +232,15 @@ class ReplayBuffer:
         idx = torch.randint(self.size, (batch_size,))
         return [view[idx].to(self.device) for view in self.views]
 
+    def state_dict(self):
+        n = self.size  # the filled part only; pos tells where writing continues
+        return {"size": n, "pos": self.pos, **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
+
+    def load_state_dict(self, state):
+        self.size, self.pos = state["size"], state["pos"]
+        for key in self.KEYS:
+            getattr(self, key)[: self.size] = state[key].numpy()
+
 
 def imitation_reward(logits, reward_type: str):
     """R^I from D's logit: gail = -log(1 - D) = softplus(logit); airl = log D - log(1 - D) = logit."""
@@ -234,6 +251,66 @@ def exploration_reward(log_prob):
     """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice]."""
     entropy = -log_prob
     return (entropy - entropy.mean()) / (entropy.std() + 1e-8)
+
+
+# Reliability: checkpoints, a clean stop on SIGINT/SIGTERM, and a guard against NaN
+
+
+class Interrupted(Exception):
+    pass
+
+
+class NonFiniteError(Exception):
+    pass
+
+
+STOP_REQUESTED = False
+
+
+def request_stop(signum, frame):
+    global STOP_REQUESTED
+    STOP_REQUESTED = True
+    print("stopping: a checkpoint is saved at the end of this episode", flush=True)
+
+
+def save_atomic(obj, path: str) -> None:
+    """Write, then rename: a crash or a full disk mid-write leaves the previous file intact."""
+    tmp_path = f"{path}.tmp"
+    try:
+        torch.save(obj, tmp_path)
+        os.replace(tmp_path, path)
+    except OSError as error:
+        if os.path.exists(tmp_path):
+            os.remove(tmp_path)
+        raise InputError(f"{path}: cannot write the checkpoint ({error.strerror or error}); the previous one is intact") from None
+
+
+def load_checkpoint(args: Args):
+    """The checkpoint in --resume's folder and the run's own settings. Refuses another script's,
+    another env's or another format's checkpoint."""
+    path = os.path.join(args.resume, "checkpoint.pt")
+    if not os.path.isfile(path):
+        raise InputError(f"--resume {args.resume}: not a run folder (it holds no checkpoint.pt)")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:
+        raise InputError(f"--resume {path}: cannot read the checkpoint ({type(error).__name__})") from None
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
+        found = checkpoint.get("format") if isinstance(checkpoint, dict) else None
+        raise InputError(f"--resume {path}: checkpoint format {found} is not this script's format {CHECKPOINT_FORMAT}")
+    if checkpoint.get("script") != SCRIPT:
+        raise InputError(f"--resume {path}: the checkpoint was made by {checkpoint.get('script')}, not {SCRIPT}")
+    run_env = checkpoint["args"]["env_id"]
+    if args.env_id not in (Args.env_id, run_env):
+        raise InputError(f"--env-id {args.env_id}: the run in {args.resume} is on {run_env}")
+    return Args(**{**checkpoint["args"], "resume": args.resume}), checkpoint
+
+
+def check_finite(step: int, **quantities) -> None:
+    """NaN guard: one sync per call; names the first non-finite quantity."""
+    if not bool(torch.isfinite(torch.stack([q.detach().sum() for q in quantities.values()])).all()):
+        name = next(name for name, q in quantities.items() if not bool(torch.isfinite(q).all()))
+        raise NonFiniteError(f"{name} is not finite at step {step}")
 
 
 # The adaptive controller (ALGORITHM.md section 5)
@@ -293,6 +370,7 @@ def check_args(args: Args) -> None:
         (args.gradient_penalty >= 0, "--gradient-penalty must be >= 0"),
         (args.reseed_every >= 1, "--reseed-every must be >= 1"),
         (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
+        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
         (0 < args.tau <= 1, "--tau must be in (0, 1]"),
         (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
     ]
@@ -315,6 +393,9 @@ def load_expert_data(args: Args, env) -> dict[str, np.ndarray]:
 
 
 def main(args: Args) -> None:
+    checkpoint = None
+    if args.resume:
+        args, checkpoint = load_checkpoint(args)
     if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
         args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
     if args.expert_path is None:
@@ -323,12 +404,19 @@ def main(args: Args) -> None:
     env = make_env(args.env_id)
     expert = load_expert_data(args, env)
 
-    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join("runs", run_name)
-    os.makedirs(run_dir, exist_ok=True)
-    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
-    writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
+    if checkpoint is None:
+        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+        run_dir = os.path.join("runs", run_name)
+        os.makedirs(run_dir, exist_ok=True)
+        write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
+    else:
+        run_dir = args.resume.rstrip("/")
+        run_name = os.path.basename(run_dir)
+    checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
+    # a resumed run drops the events logged after its checkpoint, so nothing is duplicated
+    writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)
+    if checkpoint is None:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
 
     # seeding: python, numpy, torch, the env and its action space
     random.seed(args.seed)
@@ -372,19 +460,77 @@ def main(args: Args) -> None:
     ones, zeros = torch.ones(batch_size, device=device), torch.zeros(batch_size, device=device)
     disc_labels = torch.cat([ones, zeros])
 
-    csv_file = open(os.path.join(run_dir, "episodes.csv"), "w", newline="")
+    global_step, episode, reseeds, training_returns = 0, 0, 0, []
+    networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
+                "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer, "disc_optimizer": disc_optimizer}  # fmt: skip
+    if checkpoint is not None:
+        for key, module in networks.items():
+            module.load_state_dict(checkpoint[key])
+        rb.load_state_dict(checkpoint["replay_buffer"])
+        global_step, episode, reseeds = checkpoint["global_step"], checkpoint["episode"], checkpoint["reseeds"]
+        training_returns, exploration_weight = checkpoint["training_returns"], checkpoint["exploration_weight"]
+        rng = checkpoint["rng"]
+        random.setstate(rng["python"])
+        np.random.set_state(rng["numpy"])
+        torch.set_rng_state(rng["torch"])
+        env.reset(seed=args.seed)  # builds the env's generators, then they are restored
+        env.unwrapped.np_random.bit_generator.state = rng["env"]
+        env.action_space.np_random.bit_generator.state = rng["action_space"]
+
+    def guard(**quantities):
+        """check_finite, naming the last good checkpoint when it fails."""
+        try:
+            check_finite(global_step, **quantities)
+        except NonFiniteError as error:
+            saved = os.path.exists(checkpoint_path)
+            where = f"the last good checkpoint is {checkpoint_path} (step {last_checkpoint_step})" if saved else "no checkpoint was saved yet"
+            raise NonFiniteError(f"{error}; {where}") from None
+
+    def save_checkpoint():
+        guard(**{f"{key} weights": torch.cat([p.reshape(-1) for p in networks[key].parameters()]) for key in ("actor", "qf", "discriminator")})
+        csv_file.flush()
+        writer.flush()
+        save_atomic({
+            "format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args),
+            **{key: module.state_dict() for key, module in networks.items()},
+            "replay_buffer": rb.state_dict(), "global_step": global_step, "episode": episode, "reseeds": reseeds,
+            "training_returns": training_returns, "exploration_weight": exploration_weight,
+            "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+                    "env": env.unwrapped.np_random.bit_generator.state,
+                    "action_space": env.action_space.np_random.bit_generator.state},
+        }, checkpoint_path)  # fmt: skip
+
+    def reset_env():
+        """Reseed protocol: every reseed_every episodes the env restarts from seed + #reseeds."""
+        nonlocal reseeds
+        if episode == 0:
+            return env.reset(seed=args.seed)[0]
+        if episode % args.reseed_every == 0:
+            reseeds += 1
+            return env.reset(seed=args.seed + reseeds)[0]
+        return env.reset()[0]
+
+    # episodes.csv: a resumed run keeps the rows up to its checkpoint and appends after them
+    csv_path = os.path.join(run_dir, "episodes.csv")
+    rows = [["episode", "global_step", "return", "length", "exploration_weight"]]
+    if checkpoint is not None:
+        with open(csv_path, newline="") as file:
+            rows = list(csv.reader(file))[: episode + 1]
+    with open(csv_path, "w", newline="") as file:
+        csv.writer(file).writerows(rows)
+    csv_file = open(csv_path, "a", newline="")
     episode_log = csv.writer(csv_file)
-    episode_log.writerow(["episode", "global_step", "return", "length", "exploration_weight"])
-    training_returns = []
 
     def done_training():
         return episode >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
 
-    global_step, episode, reseeds = 0, 0, 0
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     actor_loss, disc_loss, disc_logits = torch.zeros(()), torch.zeros(()), torch.zeros(2 * batch_size)
-    obs, _ = env.reset(seed=args.seed)
+    last_checkpoint_step = global_step
+    obs = reset_env()
     last_print = log_time = time.time()
-    print_step = log_step = 0
+    print_step = log_step = global_step
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         if global_step < learning_starts:
@@ -455,6 +601,7 @@ def main(args: Args) -> None:
                 qf.requires_grad_(True)
                 # theta^- <- tau theta + (1 - tau) theta^-
                 torch._foreach_lerp_(q_target_params, q_params, tau)
+            guard(**{"R^A": rewards, "losses/disc_loss": disc_loss, "losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss})
 
             if global_step % 100 == 0:
                 sps = int((global_step - log_step) / (time.time() - log_time))  # over the last 100 steps
@@ -490,12 +637,13 @@ def main(args: Args) -> None:
             writer.add_scalar("charts/episodic_return", episode_return, global_step)
             writer.add_scalar("charts/episodic_length", episode_length, global_step)
             episode_log.writerow([episode, global_step, episode_return, episode_length, exploration_weight])
-            # reseed protocol: every reseed_every episodes the env restarts from seed + #reseeds
-            if episode % args.reseed_every == 0:
-                reseeds += 1
-                obs, _ = env.reset(seed=args.seed + reseeds)
-            else:
-                obs, _ = env.reset()
+            csv_file.flush()
+            if STOP_REQUESTED or global_step - last_checkpoint_step >= args.checkpoint_every:
+                save_checkpoint()
+                last_checkpoint_step = global_step
+                if STOP_REQUESTED:
+                    raise Interrupted(f"stopped at step {global_step}; continue with: python {SCRIPT} --resume {run_dir}")
+            obs = reset_env()
 
         if time.time() - last_print >= 10:
             sps = (global_step - print_step) / (time.time() - last_print)
@@ -504,10 +652,13 @@ def main(args: Args) -> None:
             print(f"step {global_step} | {sps:.0f} steps/s | {episode} episodes | last return {last} | "
                   f"w {exploration_weight:.3f}", flush=True)  # fmt: skip
 
+    save_checkpoint()  # the final state: a run stopped during evaluation resumes straight to it
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     csv_file.close()
     env.close()
     model_path = os.path.join(run_dir, "model.pt")
-    torch.save({
+    save_atomic({
         "actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
         "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
         "exploration_weight": exploration_weight, "args": asdict(args),
@@ -535,3 +686,9 @@ if __name__ == "__main__":
         main(cli_args)
     except InputError as error:
         fail(str(error))
+    except NonFiniteError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
+    except (Interrupted, KeyboardInterrupt) as stop:
+        print(f"{stop or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)

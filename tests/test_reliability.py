@@ -1,0 +1,191 @@
+"""Interruption, resume, determinism, the NaN guard and bad checkpoints, on real runs."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from conftest import ROOT, assert_input_error, run_script
+
+import td3_sac_gail_fixed as fixed
+
+GAIL_RUN = ("--env-id", "Hopper-v5", "--total-timesteps", 900, "--learning-starts", 100, "--batch-size", 64,
+            "--eval-episodes", 0, "--torch-threads", 1, "--seed", 3)  # fmt: skip
+
+
+def only_run(folder, exp_name):
+    (run_dir,) = (folder / "runs").glob(f"*__{exp_name}__*")
+    return run_dir
+
+
+def csv_rows(path):
+    with open(path) as file:
+        return list(csv.reader(file))
+
+
+def interrupt_when(command, cwd, ready):
+    """Start `command`, send SIGINT once `ready()` holds, and return the finished process."""
+    process = subprocess.Popen([sys.executable, *command], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not ready() and process.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be interrupted"
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    return process.returncode, stdout, stderr
+
+
+def learning_has_started(run_glob):
+    def ready():
+        files = list(run_glob())
+        if not files:
+            return False
+        rows = csv_rows(files[0])
+        return len(rows) > 1 and int(rows[-1][1]) > 300
+    return ready
+
+
+def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
+    folder = tiny_experts("Hopper-v5")
+    flags = (*GAIL_RUN, "--adapt-window", 50)
+    run_script(folder, "td3_sac_gail_adaptive.py", *flags, "--exp-name", "straight")
+    straight = only_run(folder, "straight")
+
+    script = os.path.join(ROOT, "td3_sac_gail_adaptive.py")
+    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cut"], folder,
+                                     learning_has_started(lambda: (folder / "runs").glob("*__cut__*/episodes.csv")))  # fmt: skip
+    cut = only_run(folder, "cut")
+    assert code == 130 and f"--resume {os.path.join('runs', cut.name)}" in stderr
+    stopped_at = torch.load(cut / "checkpoint.pt", weights_only=False)["global_step"]
+    assert 300 < stopped_at < 900 and not (cut / "model.pt").exists()
+
+    run_script(folder, "td3_sac_gail_adaptive.py", "--resume", cut)
+    assert csv_rows(cut / "episodes.csv") == csv_rows(straight / "episodes.csv")  # no episode duplicated or dropped
+    final_cut, final_straight = (torch.load(d / "checkpoint.pt", weights_only=False) for d in (cut, straight))
+    assert final_cut["global_step"] == final_straight["global_step"] == 900
+    assert final_cut["episode"] == final_straight["episode"]
+    assert final_cut["exploration_weight"] == final_straight["exploration_weight"]
+    for key in ("actor", "qf", "discriminator"):
+        for name, value in final_straight[key].items():
+            assert torch.equal(value, final_cut[key][name]), (key, name)
+
+
+def test_same_seed_gives_identical_episodes(tiny_experts):
+    folder = tiny_experts("Hopper-v5")
+    for name in ("same_a", "same_b"):
+        run_script(folder, "td3_sac_gail_fixed.py", *GAIL_RUN, "--total-timesteps", 500, "--exp-name", name)
+    rows_a, rows_b = (csv_rows(only_run(folder, name) / "episodes.csv") for name in ("same_a", "same_b"))
+    assert len(rows_a) > 3 and rows_a == rows_b
+
+
+def test_generate_experts_sigint_then_rerun_matches_an_uninterrupted_run(tmp_path):
+    flags = ["--env-id", "Hopper-v5", "--num-seeds", 1, "--total-timesteps", 900, "--learning-starts", 100,
+             "--batch-size", 64, "--rollout-episodes", 1, "--num-expert-episodes", 1, "--torch-threads", 1]  # fmt: skip
+    straight_dir, cut_dir = tmp_path / "straight", tmp_path / "cut"
+    straight_dir.mkdir(), cut_dir.mkdir()
+    run_script(straight_dir, "generate_experts.py", *flags)
+    seed_dir = cut_dir / "runs" / "experts" / "Hopper-v5" / "seed_1"
+    code, _, stderr = interrupt_when([os.path.join(ROOT, "generate_experts.py"), *map(str, flags)], cut_dir,
+                                     learning_has_started(lambda: seed_dir.glob("episodes.csv")))  # fmt: skip
+    assert code == 130 and "Rerun the same command" in stderr
+    assert not (cut_dir / "experts").exists()
+    run_script(cut_dir, "generate_experts.py", *flags)
+    straight_seed = straight_dir / "runs" / "experts" / "Hopper-v5" / "seed_1"
+    assert csv_rows(seed_dir / "episodes.csv") == csv_rows(straight_seed / "episodes.csv")
+    a, b = (torch.load(d / "checkpoint.pt", weights_only=False) for d in (seed_dir, straight_seed))
+    assert a["global_step"] == b["global_step"] == 900
+    for name, value in b["actor"].items():
+        assert torch.equal(value, a["actor"][name]), name
+
+
+@pytest.fixture(scope="module")
+def finished_run(tiny_experts):
+    folder = tiny_experts("Hopper-v5")
+    run_script(folder, "td3_sac_gail_fixed.py", *GAIL_RUN, "--total-timesteps", 300, "--exp-name", "finished")
+    return folder, only_run(folder, "finished")
+
+
+def test_resume_refuses_the_other_scripts_checkpoint(finished_run):
+    folder, run_dir = finished_run
+    result = run_script(folder, "td3_sac_gail_adaptive.py", "--resume", run_dir, check=False)
+    assert_input_error(result, "td3_sac_gail_fixed.py", "not td3_sac_gail_adaptive.py")
+
+
+def test_resume_refuses_another_env(finished_run):
+    folder, run_dir = finished_run
+    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--env-id", "Walker2d-v5", check=False)
+    assert_input_error(result, "--env-id Walker2d-v5", "Hopper-v5")
+
+
+def test_resume_refuses_another_format(finished_run, tmp_path):
+    folder, run_dir = finished_run
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    checkpoint["format"] = 999
+    other = tmp_path / "old_run"
+    other.mkdir()
+    torch.save(checkpoint, other / "checkpoint.pt")
+    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", other, check=False)
+    assert_input_error(result, "format 999")
+
+
+def test_resume_refuses_a_folder_that_is_not_a_run(tmp_path):
+    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path, check=False)
+    assert_input_error(result, "--resume", "not a run folder")
+    (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
+    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path, check=False)
+    assert_input_error(result, "cannot read")
+    assert (tmp_path / "checkpoint.pt").read_bytes() == b"garbage"
+
+
+def in_process_args(**overrides):
+    return fixed.Args(**{"env_id": "Hopper-v5", "total_timesteps": 700, "learning_starts": 100, "batch_size": 64,
+                         "eval_episodes": 0, "torch_threads": 1, "checkpoint_every": 100, **overrides})  # fmt: skip
+
+
+@pytest.fixture
+def in_experts_folder(tiny_experts, monkeypatch):
+    monkeypatch.chdir(tiny_experts("Hopper-v5"))
+    yield
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def test_nan_guard_names_the_quantity_and_keeps_the_last_good_checkpoint(in_experts_folder, monkeypatch):
+    real_reward, calls = fixed.imitation_reward, []
+
+    def poisoned(logits, reward_type):  # NaN rewards from the 400th update on
+        calls.append(1)
+        rewards = real_reward(logits, reward_type)
+        return rewards * float("nan") if len(calls) >= 400 else rewards
+
+    monkeypatch.setattr(fixed, "imitation_reward", poisoned)
+    with pytest.raises(fixed.NonFiniteError, match=r"R\^A is not finite at step 500; the last good checkpoint is"):
+        fixed.main(in_process_args(exp_name="nan"))
+    (run_dir,) = [d for d in os.listdir("runs") if "__nan__" in d]
+    checkpoint = torch.load(os.path.join("runs", run_dir, "checkpoint.pt"), weights_only=False)
+    assert 100 <= checkpoint["global_step"] < 500
+    assert all(torch.isfinite(v).all() for v in checkpoint["actor"].values())
+
+
+def test_full_disk_keeps_the_previous_checkpoint(in_experts_folder, monkeypatch):
+    real_save, saves = torch.save, []
+
+    def fill_disk_on_third_save(obj, path, *args, **kwargs):
+        saves.append(path)
+        if len(saves) == 3:
+            with open(path, "wb") as file:  # a partial write, then the disk is full
+                file.write(b"partial")
+            raise OSError(28, "No space left on device")
+        return real_save(obj, path, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", fill_disk_on_third_save)
+    with pytest.raises(fixed.InputError, match=r"checkpoint.pt: cannot write the checkpoint \(No space left on device\); the previous one is intact"):
+        fixed.main(in_process_args(exp_name="disk"))
+    (run_dir,) = [d for d in os.listdir("runs") if "__disk__" in d]
+    assert not os.path.exists(os.path.join("runs", run_dir, "checkpoint.pt.tmp"))
+    checkpoint = torch.load(os.path.join("runs", run_dir, "checkpoint.pt"), weights_only=False)
+    assert checkpoint["global_step"] >= 200  # the second checkpoint survived the third's failure
