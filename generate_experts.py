@@ -250,7 +250,8 @@ def seed_everything(seed: int):
 # ---------------------------------------------------------------------------------------------------
 
 
-def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
+def train_seed(args: Args, seed: int, run_dir: str, device) -> tuple[Actor, float]:
+    """Returns the trained actor and the training wall time in seconds, summed over resumed segments."""
     os.makedirs(run_dir, exist_ok=True)
     seed_everything(seed)
     env = make_env(args.env_id)
@@ -274,7 +275,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
     )
     rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
 
-    global_step, episode, reseeds = 0, 0, 0
+    global_step, episode, reseeds, earlier_time, segment_start = 0, 0, 0, 0.0, time.time()
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
     resumed = os.path.exists(checkpoint_path)
     if resumed:
@@ -295,6 +296,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
             log_alpha.copy_(ckpt["log_alpha"])
         rb.load_state_dict(ckpt["replay_buffer"])
         global_step, episode, reseeds = ckpt["global_step"], ckpt["episode"], ckpt["reseeds"]
+        earlier_time = ckpt.get("train_time_s", 0.0)
         random.setstate(ckpt["rng"]["python"])
         np.random.set_state(ckpt["rng"]["numpy"])
         torch.set_rng_state(ckpt["rng"]["torch"])
@@ -311,6 +313,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
             "actor_optimizer": actor_optimizer.state_dict(), "q_optimizer": q_optimizer.state_dict(),
             "log_alpha": log_alpha.detach(),
             "replay_buffer": rb.state_dict(), "global_step": global_step, "episode": episode, "reseeds": reseeds,
+            "train_time_s": earlier_time + time.time() - segment_start,
             "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
                     "env": env_rng_state(env)},
         }, checkpoint_path)  # fmt: skip
@@ -438,7 +441,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> Actor:
     csv_file.close()
     writer.close()
     env.close()
-    return actor
+    return actor, earlier_time + time.time() - segment_start
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -515,8 +518,8 @@ def run_seeds(args: Args, seeds: list[int]) -> None:
                 if int(done["total_timesteps"]) == args.total_timesteps and len(done["episode_returns"]) == args.rollout_episodes:
                     print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
                     continue
-        start = time.time()
-        actor = train_seed(args, seed, run_dir, device)
+        actor, train_time = train_seed(args, seed, run_dir, device)
+        start = time.time() - train_time
         data = rollout(actor, args.env_id, seed, args.rollout_episodes, device)
         torch.save({"actor": actor.state_dict(), "args": {**asdict(args), "seed": seed}}, os.path.join(run_dir, "model.pt"))
         tmp_path = os.path.join(run_dir, "rollouts.tmp.npz")
