@@ -1,0 +1,202 @@
+"""Sweeps: envs x configurations x seeds at one budget, on this machine or on a SLURM cluster.
+
+Each run is a job in its own folder, `<results>/<env-id>/<config>/seed_<seed>/`, holding the script's
+`runs/<run_name>/` and a `log.txt`. A job whose run has its `eval.json` is finished and skipped, and a
+job with a checkpoint continues with `--resume`, so rerunning the same command resumes the sweep.
+
+    python benchmarks/sweep.py --preset table2 --seeds 10 --total-episodes 2000            # this machine
+    python benchmarks/sweep.py --preset ablation --cluster slurm --slurm-partition cpu      # a SLURM cluster
+    python evaluate.py report --runs results/sweep --out results/report
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Literal, Optional
+
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ENVS = ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "LunarLanderContinuous-v3"]
+FIXED, ADAPTIVE = "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py"
+
+# name -> (script, flags). The paper's tables and figures as named presets.
+CONFIGS = {
+    "fixed": (FIXED, ""),
+    "adaptive": (ADAPTIVE, ""),
+    "adaptive_unbounded": (ADAPTIVE, "--max-weight-change inf"),
+    "td3_gail": (FIXED, "--alpha 0 --exploration-weight 0"),
+    "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1"),
+    **{f"alpha_{alpha}": (FIXED, f"--alpha {alpha}") for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")},
+}
+PRESETS = {
+    "table2": ["fixed", "adaptive"],  # P_E, fixed against adaptive
+    "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
+    "ablation": ["fixed", "adaptive_unbounded", "adaptive"],  # Table III
+}
+
+
+@dataclass
+class Args:
+    preset: Optional[Literal["table2", "alpha", "ablation"]] = None
+    """a named set of configurations (table2, alpha, ablation)"""
+    configs: list[str] = field(default_factory=list)
+    """configurations by name (see CONFIGS), or custom ones as NAME=SCRIPT FLAGS..."""
+    envs: list[str] = field(default_factory=lambda: list(ENVS))
+    """the environments"""
+    seeds: int = 10
+    """number of seeds per env and configuration"""
+    first_seed: int = 1
+    """seeds are first_seed, first_seed + 1, ..."""
+    total_timesteps: int = 0
+    """budget in env steps (0: the script's default, unless total_episodes is set)"""
+    total_episodes: int = 0
+    """budget in episodes (the paper: 2000)"""
+    eval_episodes: int = 100
+    """test episodes per run"""
+    extra: str = ""
+    """flags added to every run, in one string"""
+    experts_dir: str = os.path.join(ROOT, "experts")
+    """where experts/<env-id>.npz are"""
+    results: str = "results/sweep"
+    """the results folder: one sub-folder per job"""
+    workers: int = 2
+    """jobs run at once on this machine, one torch thread each"""
+    cluster: Literal["none", "local", "slurm"] = "none"
+    """none: subprocesses here; slurm: submitit jobs on a SLURM cluster; local: submitit's local executor"""
+    slurm_partition: Optional[str] = None
+    """SLURM partition"""
+    slurm_time_min: int = 24 * 60
+    """SLURM time limit per job, minutes"""
+    slurm_mem_gb: int = 4
+    """SLURM memory per job"""
+    slurm_cpus_per_task: int = 1
+    """SLURM CPUs per job (and torch threads)"""
+    dry_run: bool = False
+    """print the jobs and exit"""
+
+
+@dataclass
+class Job:
+    env_id: str
+    config: str
+    seed: int
+    folder: str
+    command: list[str]
+
+
+def resolve_configs(args: Args) -> dict[str, tuple[str, str]]:
+    names = (PRESETS[args.preset] if args.preset else []) + list(args.configs)
+    if not names:
+        raise SystemExit("error: give --preset or --configs")
+    configs = {}
+    for name in names:
+        if "=" in name:  # custom: NAME=SCRIPT FLAGS
+            name, spec = name.split("=", 1)
+            script, _, flags = spec.strip().partition(" ")
+            if script not in (FIXED, ADAPTIVE):
+                raise SystemExit(f"error: --configs {name}: the script must be {FIXED} or {ADAPTIVE}, not {script!r}")
+            configs[name] = (script, flags)
+        elif name in CONFIGS:
+            configs[name] = CONFIGS[name]
+        else:
+            raise SystemExit(f"error: --configs: unknown configuration {name!r}; known: {', '.join(CONFIGS)}")
+    return configs
+
+
+def finished(folder: str) -> bool:
+    return bool(glob.glob(os.path.join(folder, "runs", "*", "eval.json")))
+
+
+def make_jobs(args: Args) -> list[Job]:
+    threads = args.slurm_cpus_per_task if args.cluster == "slurm" else 1
+    budget = []
+    if args.total_timesteps:
+        budget += ["--total-timesteps", str(args.total_timesteps)]
+    if args.total_episodes:
+        budget += ["--total-episodes", str(args.total_episodes)]
+    jobs = []
+    for env_id in args.envs:
+        expert_path = os.path.abspath(os.path.join(args.experts_dir, f"{env_id}.npz"))
+        for name, (script, flags) in resolve_configs(args).items():
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
+                folder = os.path.abspath(os.path.join(args.results, env_id, name, f"seed_{seed}"))
+                checkpoints = sorted(glob.glob(os.path.join(folder, "runs", "*", "checkpoint.pt")))
+                if checkpoints:  # an interrupted run continues where it stopped
+                    run_flags = ["--resume", os.path.dirname(checkpoints[-1])]
+                else:
+                    run_flags = ["--env-id", env_id, "--seed", str(seed), "--exp-name", name, "--expert-path", expert_path,
+                                 "--eval-episodes", str(args.eval_episodes), *budget, *shlex.split(flags),
+                                 *shlex.split(args.extra)]  # fmt: skip
+                command = [sys.executable, os.path.join(ROOT, script), *run_flags, "--torch-threads", str(threads)]
+                jobs.append(Job(env_id, name, seed, folder, command))
+    return jobs
+
+
+def run_job(job: Job) -> int:
+    """Run one job's command in its folder, its output going to log.txt. Returns the exit code."""
+    os.makedirs(job.folder, exist_ok=True)
+    with open(os.path.join(job.folder, "log.txt"), "a") as log:
+        log.write(f"$ {shlex.join(job.command)}\n")
+        log.flush()
+        return subprocess.run(job.command, cwd=job.folder, stdout=log, stderr=subprocess.STDOUT).returncode
+
+
+def main(args: Args) -> None:
+    jobs = make_jobs(args)
+    todo = [job for job in jobs if not finished(job.folder)]
+    print(f"{len(jobs)} jobs: {len(jobs) - len(todo)} finished and skipped, {len(todo)} to run -> {args.results}", flush=True)
+    if args.dry_run:
+        for job in todo:
+            print(f"[{job.env_id} {job.config} seed {job.seed}] (cd {job.folder} && {shlex.join(job.command)})")
+        return
+    if not todo:
+        return
+    started, failed = time.time(), []
+    if args.cluster == "none":
+        with ThreadPoolExecutor(max_workers=args.workers) as pool:
+            futures = {pool.submit(run_job, job): job for job in todo}
+            for done, future in enumerate(as_completed(futures), 1):
+                job, code = futures[future], future.result()
+                if code != 0:
+                    failed.append(job)
+                status = "ok" if code == 0 else f"FAILED (exit {code}, see {job.folder}/log.txt)"
+                print(f"[{done}/{len(todo)} | {time.time() - started:.0f}s] {job.env_id} {job.config} seed {job.seed}: {status}", flush=True)
+    else:
+        import submitit
+
+        executor = submitit.AutoExecutor(folder=os.path.join(args.results, "submitit"), cluster=args.cluster)
+        if args.cluster == "slurm":
+            executor.update_parameters(slurm_partition=args.slurm_partition, timeout_min=args.slurm_time_min,
+                                       mem_gb=args.slurm_mem_gb, cpus_per_task=args.slurm_cpus_per_task)  # fmt: skip
+        else:
+            executor.update_parameters(timeout_min=args.slurm_time_min)
+        # each job is a shell command (picklable, unlike a function of this __main__), logging to its log.txt
+        submitted = []
+        for job in todo:
+            os.makedirs(job.folder, exist_ok=True)
+            command = f"{shlex.join(job.command)} >> log.txt 2>&1"
+            submitted.append((job, executor.submit(submitit.helpers.CommandFunction(["bash", "-c", command], cwd=job.folder, verbose=False))))
+        print(f"submitted {len(submitted)} jobs ({args.cluster}); submitit's logs are in {args.results}/submitit", flush=True)
+        for done, (job, handle) in enumerate(submitted, 1):
+            try:
+                handle.result()
+                status = "ok"
+            except Exception as error:  # submitit raises when the command exits non-zero or the job dies
+                failed.append(job)
+                status = f"FAILED ({type(error).__name__}, see {job.folder}/log.txt)"
+            print(f"[{done}/{len(submitted)}] {job.env_id} {job.config} seed {job.seed}: {status}", flush=True)
+    if failed:
+        print(f"{len(failed)} of {len(todo)} jobs failed; rerun the same command to retry them", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,122 @@
+"""benchmarks/sweep.py and `evaluate.py report` on tiny runs."""
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+from conftest import assert_input_error, run_script
+
+from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
+
+CONFIGS = ["fixed", "adaptive=td3_sac_gail_adaptive.py --adapt-window 50"]
+TINY = ["--envs", "Hopper-v5", "--total-timesteps", 300, "--eval-episodes", 3, "--extra=--learning-starts 100 --batch-size 64"]
+
+
+@pytest.fixture(scope="module")
+def sweep(tiny_experts, tmp_path_factory):
+    experts = tiny_experts("Hopper-v5") / "experts"
+    folder = tmp_path_factory.mktemp("sweep")
+    flags = ["--configs", *CONFIGS, "--seeds", 2, "--experts-dir", experts, "--results", "results", *TINY]
+    first = run_script(folder, "benchmarks/sweep.py", *flags)
+    return folder, flags, first
+
+
+def eval_files(folder):
+    return sorted((folder / "results").glob("Hopper-v5/*/seed_*/runs/*/eval.json"))
+
+
+def test_sweep_runs_every_job_and_resumes_without_redoing_them(sweep):
+    folder, flags, first = sweep
+    assert "4 jobs: 0 finished and skipped, 4 to run" in first.stdout
+    files = eval_files(folder)
+    assert len(files) == 4
+    assert {f.parts[-5] for f in files} == {"fixed", "adaptive"}
+    mtimes = [f.stat().st_mtime_ns for f in files]
+    again = run_script(folder, "benchmarks/sweep.py", *flags)
+    assert "4 jobs: 4 finished and skipped, 0 to run" in again.stdout
+    assert [f.stat().st_mtime_ns for f in eval_files(folder)] == mtimes
+
+
+def test_sweep_through_the_submitit_local_executor(tiny_experts, tmp_path):
+    experts = tiny_experts("Hopper-v5") / "experts"
+    result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "--seeds", 1, "--experts-dir", experts,
+                        "--results", "results", "--cluster", "local", *TINY)  # fmt: skip
+    assert "submitted 1 jobs (local)" in result.stdout and "fixed seed 1: ok" in result.stdout
+    assert len(eval_files(tmp_path)) == 1
+
+
+def test_sweep_reports_a_failed_job(tiny_experts, tmp_path):
+    result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "--seeds", 1, "--experts-dir", tmp_path,
+                        "--results", "results", *TINY, check=False)  # fmt: skip
+    assert result.returncode == 1 and "FAILED" in result.stdout
+    log = (tmp_path / "results" / "Hopper-v5" / "fixed" / "seed_1" / "log.txt").read_text()
+    assert "experts file not found" in log
+
+
+def test_report_recomputes_every_table_and_draws_every_plot(sweep):
+    folder, _, _ = sweep
+    result = run_script(folder, "evaluate.py", "report", "--runs", "results", "--out", "report", "--window", 5)
+    out = folder / "report"
+    for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv",
+                 "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "reward_curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert "0 run(s) skipped" in result.stdout
+    with open(out / "summary.csv") as file:
+        rows = {row["config"]: row for row in csv.DictReader(file)}
+    assert set(rows) == {"fixed", "adaptive"}
+    for config, row in rows.items():
+        runs = sorted((folder / "results" / "Hopper-v5" / config).glob("seed_*/runs/*"))
+        reports = [json.loads((run / "eval.json").read_text()) for run in runs]
+        means = [np.mean(r["returns"]) for r in reports]
+        rates = [expert_surpassing_rate(r["returns"], r["expert_mean_return"]) for r in reports]
+        sds = [reward_sd(r["returns"]) for r in reports]
+        assert int(row["n"]) == 2
+        assert float(row["mean_return"]) == pytest.approx(np.mean(means))
+        assert float(row["mean_return_sd"]) == pytest.approx(np.std(means))
+        assert float(row["expert_surpassing_rate"]) == pytest.approx(np.mean(rates))
+        assert float(row["reward_sd"]) == pytest.approx(np.mean(sds))
+        convergence = []
+        for run in runs:
+            with open(run / "episodes.csv") as file:
+                returns = [float(r["return"]) for r in csv.DictReader(file)]
+            convergence.append(convergence_episode(returns, 5))
+        defined = [c for c in convergence if c is not None]
+        assert int(row["n_converged"]) == len(defined)
+        if defined:
+            assert float(row["convergence_episode"]) == pytest.approx(np.mean(defined))
+    table2 = (out / "table2_expert_surpassing.md").read_text()
+    assert "| Hopper-v5 |" in table2 and "(n=2)" in table2
+
+
+def test_report_counts_a_run_missing_its_eval(sweep, tmp_path):
+    folder, _, _ = sweep
+    (run_dir,) = (folder / "results" / "Hopper-v5" / "fixed" / "seed_1" / "runs").glob("*")
+    copy = tmp_path / "runs" / "unfinished"
+    copy.mkdir(parents=True)
+    for name in ("config.json", "episodes.csv"):
+        (copy / name).write_bytes((run_dir / name).read_bytes())
+    complete = tmp_path / "runs" / "complete"
+    complete.mkdir()
+    for name in ("config.json", "episodes.csv", "eval.json"):
+        (complete / name).write_bytes((run_dir / name).read_bytes())
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", tmp_path / "runs", "--out", tmp_path / "out")
+    assert "skipped:" in result.stdout and "unfinished: no eval.json" in result.stdout
+    assert "1 run(s) skipped" in result.stdout
+
+
+def test_report_on_an_empty_or_foreign_folder(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", "empty", "--out", "out", check=False)
+    assert_input_error(result, "--runs empty", "no runs found")
+    foreign = tmp_path / "foreign" / "something"
+    foreign.mkdir(parents=True)
+    (foreign / "config.json").write_text('{"not": "ours"}')
+    (foreign / "episodes.csv").write_text("a,b\n1,2\n")
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", "foreign", "--out", "out", check=False)
+    assert_input_error(result, "none of the 1 runs can be reported", "config.json")
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", "missing", "--out", "out", check=False)
+    assert_input_error(result, "not a folder")
+    assert not (tmp_path / "out").exists()
