@@ -11,7 +11,6 @@ checkpoint, so a long run survives being stopped and started again with the same
 from __future__ import annotations
 
 import csv
-import json
 import math
 import multiprocessing
 import os
@@ -21,7 +20,6 @@ import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Optional
 
 import gymnasium as gym
 import numpy as np

@@ -12,7 +12,6 @@ Here a controller moves w_t: up when learning progress stalls, down when it runs
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import random
@@ -339,8 +338,8 @@ def next_exploration_weight(weight: float, progress: float, *, target_progress: 
 @torch.no_grad()
 def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str):
     """R^A of the newest K transitions and of the K before, both scored now with the current D, actor
-    and w_t, so that their difference measures the policy's change, not D's drift. h is standardised
-    over the 2K pooled, so both windows share one scale."""
+    and w_t [choice], so that their difference measures the policy's change, not D's drift or w's own
+    effect. h is standardised over the 2K pooled, so both windows share one scale."""
     idx = torch.arange(rb.pos - 2 * window, rb.pos) % rb.capacity  # oldest first
     obs, actions = (view[idx].to(rb.device) for view in rb.views[:2])
     rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), reward_type)
@@ -457,8 +456,7 @@ def main(args: Args) -> None:
     exploration_weight = args.exploration_weight  # w_t, starting at w_0
     adapt_window = args.adapt_window
     q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
-    ones, zeros = torch.ones(batch_size, device=device), torch.zeros(batch_size, device=device)
-    disc_labels = torch.cat([ones, zeros])
+    disc_labels = torch.cat([torch.ones(batch_size), torch.zeros(batch_size)]).to(device)  # expert 1, policy 0
 
     global_step, episode, reseeds, training_returns = 0, 0, 0, []
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
@@ -555,7 +553,7 @@ def main(args: Args) -> None:
                 policy_inputs = disc.normalize(policy_obs, policy_actions)
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
                 disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
-                if gradient_penalty > 0:  # as in DAC: (||grad_x D(x)|| - 1)^2 at x between expert and policy
+                if gradient_penalty > 0:  # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised)
                     mix = torch.rand(batch_size, 1, device=device)
                     interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
                     grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]

@@ -13,7 +13,6 @@ Here w is a constant.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import random
@@ -403,8 +402,7 @@ def main(args: Args) -> None:
     target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
     exploration_weight = args.exploration_weight  # w
     q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
-    ones, zeros = torch.ones(batch_size, device=device), torch.zeros(batch_size, device=device)
-    disc_labels = torch.cat([ones, zeros])
+    disc_labels = torch.cat([torch.ones(batch_size), torch.zeros(batch_size)]).to(device)  # expert 1, policy 0
 
     global_step, episode, reseeds, training_returns = 0, 0, 0, []
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
@@ -501,7 +499,7 @@ def main(args: Args) -> None:
                 policy_inputs = disc.normalize(policy_obs, policy_actions)
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
                 disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
-                if gradient_penalty > 0:  # as in DAC: (||grad_x D(x)|| - 1)^2 at x between expert and policy
+                if gradient_penalty > 0:  # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised)
                     mix = torch.rand(batch_size, 1, device=device)
                     interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
                     grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
