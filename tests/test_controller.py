@@ -80,3 +80,20 @@ def test_learning_progress_does_not_depend_on_the_signal_scale(scale, shift):
 
 def test_learning_progress_of_constant_windows_is_finite():
     assert learning_progress(np.ones(10), np.ones(10)) == 0.0
+
+
+def test_the_teaching_diff_holds_only_the_controller():
+    """Shared logic changed in one script only would show up as lines removed from the fixed script."""
+    import difflib
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    fixed, adaptive = (open(os.path.join(root, f"td3_sac_gail_{name}.py")).read().splitlines() for name in ("fixed", "adaptive"))
+    diff = [line for line in difflib.unified_diff(fixed, adaptive, lineterm="", n=0) if line[:1] in "+-" and line[:3] not in ("+++", "---")]
+    removed = [line for line in diff if line.startswith("-")]
+    # the fixed script's own words: 6 lines of its docstring, the Args doc of w and the comment on w
+    assert len(removed) <= 8, removed
+    assert len(diff) <= 90
+    added = "\n".join(line for line in diff if line.startswith("+"))
+    for name in ("def learning_progress", "def next_exploration_weight", "adapt_window", "max_weight_change"):
+        assert name in added
