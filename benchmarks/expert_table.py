@@ -1,0 +1,33 @@
+"""The README's table of shipped experts, from experts/*.json.
+
+    python benchmarks/expert_table.py
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def main() -> None:
+    print("| environment | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts |")
+    print("|---|---|---|---|---|---|---|")
+    for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):
+        with open(path) as file:
+            meta = json.load(file)
+        per_seed = meta["per_seed"]
+        steps = sorted({s["total_timesteps"] for s in per_seed})
+        hours = [s["wall_time_s"] / 3600 for s in per_seed]
+        best = next(s for s in per_seed if s["seed"] == meta["best_seed"])["rollout_returns"]
+        best_mean = sum(best) / len(best)
+        print(f"| {meta['env_id']} | {meta['expert_mean_return']:.1f} ± {meta['expert_return_sd']:.1f} | "
+              f"{len(meta['selected_returns'])} | {len(per_seed)} ({', '.join(str(s) for s in meta['seeds'])}) | "
+              f"{', '.join(f'{s:,}' for s in steps)} | {min(hours):.2f}–{max(hours):.2f} h | "
+              f"seed {meta['best_seed']}: {best_mean:.1f} mean of {len(best)} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""The experts shipped in experts/: they load, match their json, and fit their environment."""
+
+import glob
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT
+
+from evaluate import deterministic_policy, load_experts
+
+SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.json")))
+
+
+def test_every_shipped_json_has_its_data():
+    for path in SHIPPED:
+        assert os.path.exists(path[: -len(".json")] + ".npz"), path
+
+
+@pytest.mark.parametrize("json_path", SHIPPED, ids=[os.path.basename(p)[: -len(".json")] for p in SHIPPED])
+def test_shipped_dataset_matches_its_json_and_env(json_path):
+    meta = json.loads(open(json_path).read())
+    env = gym.make(meta["env_id"])
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    data = load_experts(json_path[: -len(".json")] + ".npz", obs_dim, act_dim)
+    assert os.path.getsize(json_path[: -len(".json")] + ".npz") <= 5 * 2**20
+    assert 10 <= len(data["episode_returns"]) <= 25
+    assert len(data["episode_returns"]) == meta["num_expert_episodes"] == len(meta["selected"])
+    assert len(data["observations"]) == meta["num_transitions"] == data["episode_lengths"].sum()
+    assert data["episode_returns"].tolist() == pytest.approx(meta["selected_returns"])
+    assert meta["expert_mean_return"] == pytest.approx(data["episode_returns"].mean())
+    assert meta["expert_return_sd"] == pytest.approx(data["episode_returns"].std())
+    assert np.all(data["actions"] >= env.action_space.low - 1e-6) and np.all(data["actions"] <= env.action_space.high + 1e-6)
+    # every selected episode is one of its seed's recorded rollouts
+    rollouts = {s["seed"]: s["rollout_returns"] for s in meta["per_seed"]}
+    for chosen in meta["selected"]:
+        assert rollouts[chosen["seed"]][chosen["episode"]] == pytest.approx(chosen["return"])
+    assert len(meta["seeds"]) == len(meta["per_seed"])
+    # the shipped actor fits the env and acts within its bounds
+    checkpoint = torch.load(os.path.join(os.path.dirname(json_path), meta["env_id"], "model.pt"), weights_only=True)
+    assert checkpoint["args"]["env_id"] == meta["env_id"] and checkpoint["args"]["seed"] == meta["best_seed"]
+    action = deterministic_policy(checkpoint["actor"])(data["observations"][:5])
+    assert action.shape == (5, act_dim)
