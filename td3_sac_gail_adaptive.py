@@ -441,6 +441,7 @@ def main(args: Args) -> None:
     expert_actions = torch.as_tensor(expert["actions"], device=device)
     expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
+    expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # the statistics are fixed: standardise once
     fused = device.type in ("cpu", "cuda")
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
@@ -547,10 +548,8 @@ def main(args: Args) -> None:
         if global_step > learning_starts:
             # 1. discriminator: BCE(D(expert) -> 1, D(policy) -> 0) + lambda_gp * GP on interpolates
             if global_step % disc_frequency == 0:
-                expert_idx = torch.randint(num_expert, (batch_size,), device=device)
-                policy_obs, policy_actions = rb.sample(batch_size)[:2]
-                expert_inputs = disc.normalize(expert_obs[expert_idx], expert_actions[expert_idx])
-                policy_inputs = disc.normalize(policy_obs, policy_actions)
+                expert_inputs = expert_inputs_all[torch.randint(num_expert, (batch_size,), device=device)]
+                policy_inputs = disc.normalize(*rb.sample(batch_size)[:2])
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
                 disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
                 if gradient_penalty > 0:  # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised)
