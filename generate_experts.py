@@ -227,10 +227,10 @@ def save_atomic(obj, path: str) -> None:
     try:
         torch.save(obj, tmp_path)
         os.replace(tmp_path, path)
-    except OSError:
+    except OSError as error:
         if os.path.exists(tmp_path):
             os.remove(tmp_path)
-        raise
+        raise InputError(f"{path}: cannot write the checkpoint ({error.strerror or error}); the previous one is intact") from None
 
 
 def env_rng_state(env):

@@ -119,3 +119,35 @@ def test_report_on_an_empty_or_foreign_folder(tmp_path):
     result = run_script(tmp_path, "evaluate.py", "report", "--runs", "missing", "--out", "out", check=False)
     assert_input_error(result, "not a folder")
     assert not (tmp_path / "out").exists()
+
+
+def write_fake_run(folder, env_id, config, seed, alpha, test_returns, train_returns):
+    """A run folder as the GAIL scripts write it, with made-up numbers, to pin the report's arithmetic."""
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"env_id": env_id, "exp_name": config, "seed": seed, "alpha": alpha}))
+    with open(folder / "episodes.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["episode", "global_step", "return", "length", "exploration_weight"])
+        writer.writerows([i + 1, 100 * (i + 1), r, 100, 0.1 + 0.001 * i] for i, r in enumerate(train_returns))
+    (folder / "eval.json").write_text(json.dumps({"returns": test_returns, "expert_mean_return": 10.0}))
+
+
+def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
+    runs = tmp_path / "runs"
+    for alpha, test_returns in ((1e-4, [[5.0, 15.0], [11.0, 11.0]]), (1e-3, [[20.0, 30.0], [0.0, 10.0]])):
+        for seed, returns in enumerate(test_returns, 1):
+            write_fake_run(runs / f"a{alpha}_{seed}", "Hopper-v5", f"alpha_{alpha}", seed, alpha, returns,
+                           [0.0] * 10 + [100.0] * 30)  # fmt: skip
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
+    assert "pe_vs_alpha.png" in result.stdout and (tmp_path / "out" / "pe_vs_alpha.png").stat().st_size > 0
+    with open(tmp_path / "out" / "summary.csv") as file:
+        rows = {row["config"]: row for row in csv.DictReader(file)}
+    low = rows["alpha_0.0001"]
+    # seed 1: P_E 50 (15 > 10, 5 is not), mean 10, SD 5; seed 2: P_E 100, mean 11, SD 0
+    assert float(low["expert_surpassing_rate"]) == 75.0 and float(low["expert_surpassing_rate_sd"]) == 25.0
+    assert float(low["mean_return"]) == 10.5 and float(low["mean_return_sd"]) == 0.5
+    assert float(low["reward_sd"]) == 2.5 and float(low["normalized_return"]) == pytest.approx(1.05)
+    # the training curve steps from 0 to 100 after episode 10: with W = 5 it converges at episode 15
+    assert float(low["convergence_episode"]) == 15.0 and int(low["n_converged"]) == 2
+    high = rows["alpha_0.001"]
+    assert float(high["expert_surpassing_rate"]) == 50.0 and float(high["mean_return"]) == 15.0
