@@ -247,7 +247,8 @@ def imitation_reward(logits, reward_type: str):
 
 
 def exploration_reward(log_prob):
-    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice]."""
+    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice].
+    (Dividing h by |A| first, for a per-dimension estimate, changes nothing after standardising.)"""
     entropy = -log_prob
     return (entropy - entropy.mean()) / (entropy.std() + 1e-8)
 
