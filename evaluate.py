@@ -579,20 +579,15 @@ def main(argv: Optional[list[str]] = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     try:
         if argv[:1] == ["report"]:
-            written, skipped = report(tyro.cli(ReportArgs, args=argv[1:], prog="evaluate.py report"))
-            args = None
+            report_args = tyro.cli(ReportArgs, args=argv[1:], prog="evaluate.py report")
+            written, skipped = report(report_args)
+            for line in skipped:
+                print(f"skipped: {line}")
+            print(f"wrote {len(written)} files to {report_args.out}: {', '.join(written)}; {len(skipped)} run(s) skipped")
         else:
-            args = tyro.cli(Args, args=argv)
-            result = evaluate_checkpoint(args)
+            print(format_report(evaluate_checkpoint(tyro.cli(Args, args=argv))))
     except InputError as error:
         fail(str(error))
-    if args is None:
-        for line in skipped:
-            print(f"skipped: {line}")
-        print(f"wrote {len(written)} files to {argv[argv.index('--out') + 1] if '--out' in argv else 'the --out folder'}: "
-              f"{', '.join(written)}; {len(skipped)} run(s) skipped")  # fmt: skip
-    else:
-        print(format_report(result))
 
 
 if __name__ == "__main__":
