@@ -167,6 +167,13 @@ class TwinCritic(nn.Module):
         return self.output_layer(hidden).squeeze(-1)
 
 
+@torch.no_grad()
+def soft_update(target_params, params, tau: float) -> None:
+    """theta^- <- tau theta + (1 - tau) theta^-, outside autograd. Recorded by autograd, each update would
+    chain onto the last one and the targets' history would grow by a few KB per step without end."""
+    torch._foreach_lerp_(target_params, params, tau)
+
+
 class ReplayBuffer:
     """(s, a, s', r, terminated) in preallocated numpy arrays; sampled through torch views of them."""
 
@@ -398,8 +405,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> tuple[Actor, floa
                 actor_optimizer.step()
                 qf.requires_grad_(True)
                 alpha = log_alpha.detach().exp()
-                # theta^- <- tau theta + (1 - tau) theta^-
-                torch._foreach_lerp_(q_target_params, q_params, tau)
+                soft_update(q_target_params, q_params, tau)  # theta^- <- tau theta + (1 - tau) theta^-
 
             if global_step % 100 == 0:
                 sps = int((global_step - interval_step) / (time.time() - interval_time))  # over the last 100 steps

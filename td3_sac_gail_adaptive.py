@@ -186,6 +186,13 @@ class TwinCritic(nn.Module):
         return self.output_layer(hidden).squeeze(-1)
 
 
+@torch.no_grad()
+def soft_update(target_params, params, tau: float) -> None:
+    """theta^- <- tau theta + (1 - tau) theta^-, outside autograd. Recorded by autograd, each update would
+    chain onto the last one and the targets' history would grow by a few KB per step without end."""
+    torch._foreach_lerp_(target_params, params, tau)
+
+
 class Discriminator(nn.Module):
     """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice]."""
 
@@ -597,8 +604,7 @@ def main(args: Args) -> None:
                 actor_loss.backward()
                 actor_optimizer.step()
                 qf.requires_grad_(True)
-                # theta^- <- tau theta + (1 - tau) theta^-
-                torch._foreach_lerp_(q_target_params, q_params, tau)
+                soft_update(q_target_params, q_params, tau)  # theta^- <- tau theta + (1 - tau) theta^-
             guard(**{"R^A": rewards, "losses/disc_loss": disc_loss, "losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss})
 
             if global_step % 100 == 0:

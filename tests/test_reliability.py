@@ -189,3 +189,19 @@ def test_full_disk_keeps_the_previous_checkpoint(in_experts_folder, monkeypatch)
     assert not os.path.exists(os.path.join("runs", run_dir, "checkpoint.pt.tmp"))
     checkpoint = torch.load(os.path.join("runs", run_dir, "checkpoint.pt"), weights_only=False)
     assert checkpoint["global_step"] >= 200  # the second checkpoint survived the third's failure
+
+
+@pytest.mark.parametrize("script", ["td3_sac_gail_fixed", "td3_sac_gail_adaptive", "generate_experts"])
+def test_the_soft_update_leaves_the_targets_without_autograd_history(script):
+    """Recorded by autograd, theta^- would gain a grad_fn per update and chain every step onto the last
+    (a leak of a few KB per step, found as RSS growing through a 200k-step run)."""
+    module = __import__(script)
+    env = module.make_env("Hopper-v5")
+    qf, qf_target = module.TwinCritic(env, 8), module.TwinCritic(env, 8)
+    qf_target.requires_grad_(False)
+    before = [p.clone() for p in qf_target.parameters()]
+    for _ in range(3):
+        module.soft_update(list(qf_target.parameters()), list(qf.parameters()), 0.5)
+    for target, start, source in zip(qf_target.parameters(), before, qf.parameters()):
+        assert target.grad_fn is None and target.is_leaf and not target.requires_grad
+        torch.testing.assert_close(target, source.detach() + (start - source.detach()) * 0.125)
