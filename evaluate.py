@@ -486,6 +486,8 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
             if key == "returns":
                 expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
                 axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean")
+                low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
+                axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
             axis.set(title=env_id, xlabel="episode", ylabel=ylabel)
             axis.legend(fontsize=7)
         save(figure, name)
