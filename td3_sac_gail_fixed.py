@@ -89,6 +89,8 @@ class Args:
     """width of the two hidden layers of the discriminator"""
     gradient_penalty: float = 10.0
     """lambda_gp, the weight of the gradient penalty on interpolates (0: off)"""
+    gp_frequency: int = 1
+    """lazy GP: the penalty joins every this many discriminator updates, weighted gp_frequency * lambda_gp"""
     reward_type: Optional[Literal["gail", "airl"]] = None
     """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
     exploration_weight: float = 0.1
@@ -322,6 +324,7 @@ def check_args(args: Args) -> None:
         (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
         (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
         (args.gradient_penalty >= 0, "--gradient-penalty must be >= 0"),
+        (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
         (args.reseed_every >= 1, "--reseed-every must be >= 1"),
         (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
         (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
@@ -407,6 +410,7 @@ def main(args: Args) -> None:
     gamma, tau, batch_size, alpha = args.gamma, args.tau, args.batch_size, args.alpha
     policy_frequency, disc_frequency, learning_starts = args.policy_frequency, args.disc_frequency, args.learning_starts
     gradient_penalty, reward_type, num_expert = args.gradient_penalty, args.reward_type, expert_obs.shape[0]
+    gp_frequency = args.gp_frequency
     exploration_std = args.exploration_noise * actor.action_scale
     target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
     exploration_weight = args.exploration_weight  # w
@@ -506,29 +510,36 @@ def main(args: Args) -> None:
                 policy_inputs = disc.normalize(*rb.sample(batch_size)[:2])
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
                 disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
-                if gradient_penalty > 0:  # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised)
+                # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised). Lazily
+                # applied (as StyleGAN2 does its R1), on every gp_frequency-th update with gp_frequency times the weight
+                if gradient_penalty > 0 and global_step % (disc_frequency * gp_frequency) == 0:
                     mix = torch.rand(batch_size, 1, device=device)
                     interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
                     grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
-                    disc_loss = disc_loss + gradient_penalty * (grad.norm(dim=1) - 1).pow(2).mean()
+                    disc_loss = disc_loss + gp_frequency * gradient_penalty * (grad.norm(dim=1) - 1).pow(2).mean()
                 disc_optimizer.zero_grad(set_to_none=True)
                 disc_loss.backward()
                 disc_optimizer.step()
 
-            # 2. a replay batch; the actor runs once on s and s' (with gradients on actor steps)
+            # 2. a replay batch, and the actor's samples at s and s'
             b_obs, b_actions, b_next_obs, b_terminations = rb.sample(batch_size)
             actor_step = global_step % policy_frequency == 0
-            with torch.set_grad_enabled(actor_step):
-                sampled_actions, sampled_log_prob = actor(torch.cat([b_obs, b_next_obs]))
+            if actor_step:  # gradients at s only, so the actor's backward pass runs over s alone
+                pi_actions, log_prob = actor(b_obs)
+                with torch.no_grad():
+                    next_actions, next_log_prob = actor(b_next_obs)
+            else:  # one pass over s and s'
+                with torch.no_grad():
+                    sampled_actions, sampled_log_prob = actor(torch.cat([b_obs, b_next_obs]))
+                (pi_actions, next_actions), (log_prob, next_log_prob) = sampled_actions.chunk(2), sampled_log_prob.chunk(2)
             with torch.no_grad():
                 # 3. R^I from the current D at sample time
                 rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
                 # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s)
-                rewards_exploration = exploration_reward(sampled_log_prob[:batch_size].detach())
+                rewards_exploration = exploration_reward(log_prob.detach())
                 # 5. R^A = (1 - w) R^I + w R^E
                 rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
                 # 6. y = R^A + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
-                next_actions, next_log_prob = sampled_actions[batch_size:].detach(), sampled_log_prob[batch_size:].detach()
                 smoothing = (torch.randn_like(next_actions) * target_std).clamp(-noise_clip, noise_clip) * action_scale
                 next_actions = (next_actions + smoothing).clamp(action_low, action_high)
                 next_q = qf_target(b_next_obs, next_actions).min(0).values - alpha * next_log_prob
@@ -544,7 +555,6 @@ def main(args: Args) -> None:
             # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
             if actor_step:
                 qf.requires_grad_(False)
-                pi_actions, log_prob = sampled_actions[:batch_size], sampled_log_prob[:batch_size]
                 actor_loss = (alpha * log_prob - qf(b_obs, pi_actions).min(0).values).mean()
                 actor_optimizer.zero_grad(set_to_none=True)
                 actor_loss.backward()

@@ -100,6 +100,24 @@ def test_total_episodes_stops_after_n_episodes(tiny_experts):
     assert not (run_dir / "eval.json").exists()
 
 
+def test_the_gp_frequency_acts_on_the_discriminator_through_the_penalty_alone(tiny_experts):
+    folder = tiny_experts("LunarLanderContinuous-v3")
+
+    def discriminator_after(name, *flags):
+        run_script(folder, "td3_sac_gail_fixed.py", "--env-id", "LunarLanderContinuous-v3", "--exp-name", name,
+                   "--total-timesteps", 300, "--learning-starts", 100, *SHORT_RUN[:2], "--eval-episodes", 0,
+                   "--torch-threads", 1, *flags)  # fmt: skip
+        run_dir = sorted((folder / "runs").glob(f"LunarLanderContinuous-v3__{name}__1__*"))[-1]
+        state = torch.load(run_dir / "model.pt", weights_only=False)["discriminator"]
+        return torch.cat([value.reshape(-1) for value in state.values()])
+
+    every, lazy = discriminator_after("gp_every", "--gp-frequency", 1), discriminator_after("gp_lazy", "--gp-frequency", 2)
+    assert not torch.equal(every, lazy)  # the penalty on every update against every second one
+    off_every = discriminator_after("off_every", "--gradient-penalty", 0, "--gp-frequency", 1)
+    off_lazy = discriminator_after("off_lazy", "--gradient-penalty", 0, "--gp-frequency", 2)
+    assert torch.equal(off_every, off_lazy) and not torch.equal(off_every, every)
+
+
 INVALID = {
     "--min-weight 0.6 --max-weight 0.5": "--min-weight",
     "--exploration-weight 0.7": "--exploration-weight",
@@ -108,6 +126,7 @@ INVALID = {
     "--adapt-window 0": "--adapt-window",
     "--target-progress 0": "--target-progress",
     "--alpha -0.1": "--alpha",
+    "--gp-frequency 0": "--gp-frequency",
 }
 
 
