@@ -126,27 +126,43 @@ EXPERT_KEYS = (
 )
 
 
+def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
+    """Fill in episode_starts, episode_lengths or episode_returns where the others determine them."""
+    observations = raw.get("observations")
+    num_transitions = observations.shape[0] if observations is not None and observations.ndim > 0 else None
+    if "episode_starts" not in raw and "episode_lengths" in raw:
+        raw["episode_starts"] = np.concatenate([[0], np.cumsum(raw["episode_lengths"].reshape(-1))[:-1]])
+    if "episode_lengths" not in raw and "episode_starts" in raw and num_transitions is not None:
+        raw["episode_lengths"] = np.diff(np.append(raw["episode_starts"].reshape(-1), num_transitions))
+    if "episode_returns" not in raw and "rewards" in raw and "episode_starts" in raw:
+        rewards, starts = raw["rewards"].reshape(-1).astype(np.float64), raw["episode_starts"].reshape(-1)
+        valid = len(rewards) == num_transitions and len(starts) > 0 and starts[0] == 0 and np.all(np.diff(starts) > 0)
+        if not valid or starts[-1] >= len(rewards):
+            raise InputError(f"{path}: cannot derive episode_returns: rewards or episode_starts do not fit the transitions")
+        raw["episode_returns"] = np.add.reduceat(rewards, starts.astype(np.int64))  # the sum over each episode
+
+
 def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> dict[str, np.ndarray]:
     """Load and check an experts .npz. Raises InputError naming the file and the problem.
 
     Files from other tools are accepted as long as they hold the seven arrays with consistent
-    shapes; dtypes are converted (float32 for data, bool terminations, int64 episode indices)."""
+    shapes, or enough to derive the missing ones: episode_starts from episode_lengths or the other way
+    round, and episode_returns from per-step `rewards`. Dtypes are converted (float32 for data, int64
+    episode indices)."""
     if not os.path.exists(path):
         raise InputError(f"{path}: experts file not found")
     try:
         with np.load(path, allow_pickle=False) as npz:
-            missing = [key for key in EXPERT_KEYS if key not in npz.files]
-            if missing:
-                raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
-            raw = {key: np.asarray(npz[key]) for key in EXPERT_KEYS}
-    except InputError:
-        raise
+            raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, "rewards") if key in npz.files}
     except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
         raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
-
     for key, value in raw.items():
         if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_):
             raise InputError(f"{path}: {key} has non-numeric dtype {value.dtype}")
+    derive_episode_arrays(path, raw)
+    missing = [key for key in EXPERT_KEYS if key not in raw]
+    if missing:
+        raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
     data = {
         "observations": raw["observations"].astype(np.float32),
         "actions": raw["actions"].astype(np.float32),

@@ -40,7 +40,9 @@ def write_npz(path, **overrides):
 
 
 BAD_FILES = {
-    "lacks a key": (dict(episode_starts=None), "episode_starts"),
+    "lacks a key": (dict(next_observations=None), "next_observations"),
+    "lacks the returns and the rewards to sum": (dict(episode_returns=None), "episode_returns"),
+    "rewards of the wrong length": (dict(episode_returns=None, rewards=np.ones(3)), "cannot derive episode_returns"),
     "inconsistent shapes": (dict(actions=np.zeros((3, 2))), "inconsistent"),
     "holds NaN": (dict(observations=np.full((4, 8), np.nan)), "NaN"),
     "holds inf": (dict(episode_returns=np.array([1.0, np.inf])), "inf"),
@@ -60,6 +62,22 @@ def test_bad_experts_file_is_rejected(tmp_path, case):
 def test_good_experts_file_loads(tmp_path):
     data = load_experts(str(write_npz(tmp_path / "good.npz")), obs_dim=8, act_dim=2)
     assert data["episode_returns"].tolist() == [1.0, 2.0]
+
+
+DERIVABLE = {  # case: (what the file holds instead, the lengths, starts and returns that follow)
+    "no episode_starts": (dict(episode_starts=None, episode_lengths=np.array([1, 3], dtype=np.int32)), [1, 3], [0, 1], [1.0, 2.0]),
+    "no episode_lengths": (dict(episode_lengths=None, episode_starts=np.array([0.0, 1.0])), [1, 3], [0, 1], [1.0, 2.0]),
+    "no episode_returns": (dict(episode_returns=None, rewards=np.array([0.5, 1.5, 2.0, 4.0])), [2, 2], [0, 2], [2.0, 6.0]),
+}
+
+
+@pytest.mark.parametrize("case", list(DERIVABLE))
+def test_an_other_tools_file_has_its_missing_episode_arrays_derived(tmp_path, case):
+    """Episode starts, lengths and returns each follow from the others, so a file that lacks one loads."""
+    overrides, lengths, starts, returns = DERIVABLE[case]
+    data = load_experts(str(write_npz(tmp_path / "other.npz", **overrides)), obs_dim=8, act_dim=2)
+    assert data["episode_lengths"].tolist() == lengths and data["episode_starts"].tolist() == starts
+    assert data["episode_returns"].tolist() == returns
 
 
 @pytest.fixture
