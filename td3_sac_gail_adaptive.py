@@ -329,6 +329,8 @@ def learning_progress(recent, previous) -> float:
     """g^_t = (mean R^A over the newest K - mean over the K before) / (std over the 2K + 1e-8)."""
     recent, previous = torch.as_tensor(recent, dtype=torch.float64), torch.as_tensor(previous, dtype=torch.float64)
     pooled = torch.cat([recent, previous])
+    if not (recent.numel() and previous.numel() and torch.isfinite(pooled).all()):
+        raise ValueError("learning_progress needs two non-empty windows of finite R^A")
     return float((recent.mean() - previous.mean()) / (pooled.std(correction=0) + 1e-8))
 
 
@@ -340,6 +342,8 @@ def learning_signal(progress: float, target_progress: float) -> float:
 def next_exploration_weight(weight: float, progress: float, *, target_progress: float, adaptation_rate: float,
                             max_change: float, min_weight: float, max_weight: float) -> float:  # fmt: skip
     """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max)."""
+    if math.isnan(progress):
+        raise ValueError("next_exploration_weight: the progress is NaN")
     change = adaptation_rate * learning_signal(progress, target_progress)
     change = max(-max_change, min(max_change, change))
     return max(min_weight, min(max_weight, weight + change))
@@ -363,11 +367,12 @@ def check_args(args: Args) -> None:
     checks = [
         (args.alpha >= 0, "--alpha must be >= 0"),
         (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
-        (args.min_weight <= args.max_weight, "--min-weight must be <= --max-weight"),
+        (0 <= args.min_weight <= args.max_weight <= 1, "--min-weight and --max-weight must satisfy 0 <= min <= max <= 1"),
         (args.min_weight <= args.exploration_weight <= args.max_weight, "--exploration-weight (w_0) must lie in [--min-weight, --max-weight]"),
         (args.max_weight_change > 0, "--max-weight-change must be > 0"),
         (args.adapt_window >= 1, "--adapt-window must be >= 1"),
-        (args.target_progress > 0, "--target-progress must be > 0"),
+        (0 < args.target_progress < math.inf, "--target-progress must be finite and > 0"),
+        (0 <= args.adaptation_rate < math.inf, "--adaptation-rate must be finite and >= 0"),
         (2 * args.adapt_window <= args.buffer_size, "--adapt-window must be at most half of --buffer-size"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.total_episodes >= 0, "--total-episodes must be >= 0"),

@@ -97,3 +97,17 @@ def test_the_teaching_diff_holds_only_the_controller():
     added = "\n".join(line for line in diff if line.startswith("+"))
     for name in ("def learning_progress", "def next_exploration_weight", "adapt_window", "max_weight_change"):
         assert name in added
+
+
+@pytest.mark.parametrize("recent, previous", [([], [1.0, 2.0]), ([1.0], []), ([1.0, np.nan], [0.0, 1.0]), ([np.inf], [0.0])])
+def test_learning_progress_rejects_empty_or_non_finite_windows(recent, previous):
+    with pytest.raises(ValueError, match="non-empty windows of finite"):
+        learning_progress(np.array(recent), np.array(previous))
+
+
+def test_a_nan_progress_is_rejected_rather_than_moving_the_weight():
+    with pytest.raises(ValueError, match="NaN"):
+        next_exploration_weight(0.1, math.nan, **DEFAULTS)
+    # an infinite progress is a saturated signal, g = -1 or +1, so w moves by the step bound
+    assert next_exploration_weight(0.1, math.inf, **DEFAULTS) == pytest.approx(0.09)
+    assert next_exploration_weight(0.1, -math.inf, **DEFAULTS) == pytest.approx(0.11)

@@ -125,6 +125,11 @@ INVALID = {
     "--max-weight-change -0.1": "--max-weight-change",
     "--adapt-window 0": "--adapt-window",
     "--target-progress 0": "--target-progress",
+    "--target-progress inf": "--target-progress",
+    "--adaptation-rate -0.05": "--adaptation-rate",
+    "--adaptation-rate nan": "--adaptation-rate",
+    "--min-weight -0.1": "--min-weight",
+    "--max-weight 1.5": "--max-weight",
     "--alpha -0.1": "--alpha",
     "--gp-frequency 0": "--gp-frequency",
 }
