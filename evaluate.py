@@ -576,15 +576,23 @@ def evaluate_checkpoint(args: Args) -> dict:
         raise InputError(f"{args.checkpoint}: checkpoint lacks {error}") from None
     except Exception as error:
         raise InputError(f"{args.checkpoint}: cannot read checkpoint ({type(error).__name__})") from None
-    env_id = args.env_id or run_args["env_id"]
-    seed = args.seed if args.seed is not None else int(run_args["seed"])
+    try:
+        env_id = args.env_id or run_args["env_id"]
+        seed = args.seed if args.seed is not None else int(run_args["seed"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{args.checkpoint}: its args name no env_id and seed; give --env-id and --seed") from None
     env = make_checked_env(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
-    if actor_state["mean.weight"].shape[0] != act_dim or actor_state["trunk.0.weight"].shape[1] != obs_dim:
+    try:
+        policy = deterministic_policy(actor_state)
+        fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] == obs_dim
+    except (KeyError, AttributeError, TypeError) as error:
+        raise InputError(f"{args.checkpoint}: the actor is not this project's (trunk.<i>, mean, action_scale, action_bias): {error!r}") from None
+    if not fits:
         raise InputError(f"{args.checkpoint}: the actor does not fit {env_id}'s spaces")
-    returns = run_test_episodes(deterministic_policy(actor_state), env_id, seed, args.episodes)
+    returns = run_test_episodes(policy, env_id, seed, args.episodes)
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
     report.update(test_report(returns, expert_mean_return))
     write_json_atomic(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "eval.json"), report)

@@ -115,3 +115,17 @@ def test_cli_bad_npz_through_the_cli(tmp_path, checkpoint):
 def test_cli_missing_checkpoint(tmp_path):
     result = run_script(tmp_path, "evaluate.py", "--checkpoint", "nope.pt", "--experts", "x.json", check=False)
     assert_input_error(result, "nope.pt")
+
+
+def test_cli_checkpoints_it_cannot_use(tmp_path, checkpoint, tiny_experts):
+    """A truncated file, an actor of another shape of network, and args without the env: one line each."""
+    import torch
+
+    experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
+    (tmp_path / "truncated.pt").write_bytes(checkpoint.read_bytes()[:1000])
+    state = torch.load(checkpoint, weights_only=True)
+    torch.save({**state, "actor": {"net.0.weight": torch.zeros(2, 2)}}, tmp_path / "foreign_actor.pt")
+    torch.save({**state, "args": {}}, tmp_path / "no_env.pt")
+    for name, words in [("truncated.pt", ["cannot read"]), ("foreign_actor.pt", ["not this project's"]), ("no_env.pt", ["--env-id"])]:
+        result = run_script(tmp_path, "evaluate.py", "--checkpoint", tmp_path / name, "--experts", experts, "--episodes", 1, check=False)
+        assert_input_error(result, name, *words)
