@@ -142,8 +142,11 @@ def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
         raw["episode_returns"] = np.add.reduceat(rewards, starts.astype(np.int64))  # the sum over each episode
 
 
-def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> dict[str, np.ndarray]:
+def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None) -> dict[str, np.ndarray]:
     """Load and check an experts .npz. Raises InputError naming the file and the problem.
+
+    With env_id, a sidecar .json beside the file that names another environment is refused: Walker2d
+    and HalfCheetah, for one, share their spaces, so the shapes alone would not catch the mix-up.
 
     Files from other tools are accepted as long as they hold the seven arrays with consistent
     shapes, or enough to derive the missing ones: episode_starts from episode_lengths or the other way
@@ -208,7 +211,20 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
         raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
     if act_dim is not None and actions.shape[1] != act_dim:
         raise InputError(f"{path}: actions have dimension {actions.shape[1]}, the environment's have {act_dim}")
+    sidecar_env = _sidecar_env_id(path)
+    if env_id is not None and sidecar_env not in (None, env_id):
+        raise InputError(f"{path}: experts were made for {sidecar_env} (its .json says so), not {env_id}")
     return data
+
+
+def _sidecar_env_id(path: str) -> Optional[str]:
+    """The env_id in the .json beside an experts .npz; None where there is no readable one."""
+    try:
+        with open(os.path.splitext(path)[0] + ".json") as file:
+            env_id = json.load(file).get("env_id")
+    except (OSError, ValueError, AttributeError, UnicodeDecodeError):
+        return None
+    return env_id if isinstance(env_id, str) else None
 
 
 def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> float:
@@ -218,7 +234,7 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
     if not os.path.exists(path):
         raise InputError(f"{path}: experts file not found")
     if not path.endswith(".json"):
-        return float(load_experts(path, obs_dim, act_dim)["episode_returns"].mean())
+        return float(load_experts(path, obs_dim, act_dim, env_id)["episode_returns"].mean())
     try:
         with open(path) as file:
             meta = json.load(file)
@@ -233,7 +249,7 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
         raise InputError(f"{path}: experts were made for {meta['env_id']}, not {env_id}")
     data_path = path[: -len(".json")] + ".npz"
     if os.path.exists(data_path):
-        load_experts(data_path, obs_dim, act_dim)
+        load_experts(data_path, obs_dim, act_dim, env_id)
     return value
 
 

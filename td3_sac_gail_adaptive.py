@@ -404,7 +404,7 @@ def load_expert_data(args: Args, env) -> dict[str, np.ndarray]:
         elif os.path.normpath(folder) != "experts":
             command += f" --output-dir {folder}"
         raise InputError(f"--expert-path {path}: experts file not found; make it with: {command}")
-    return load_experts(path, env.observation_space.shape[0], env.action_space.shape[0])
+    return load_experts(path, env.observation_space.shape[0], env.action_space.shape[0], env_id=args.env_id)
 
 
 def main(args: Args) -> None:

@@ -3,11 +3,12 @@
 import csv
 import json
 import math
+import os
 
 import numpy as np
 import pytest
 import torch
-from conftest import assert_input_error, run_script
+from conftest import ROOT, assert_input_error, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ENVS = ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "LunarLanderContinuous-v3"]
@@ -155,4 +156,12 @@ def test_experts_of_another_env_are_rejected(tmp_path, tiny_experts):
     hopper = tiny_experts("Hopper-v5") / "experts" / "Hopper-v5.npz"
     result = run_script(tmp_path, "td3_sac_gail_adaptive.py", "--env-id", "HalfCheetah-v5", "--expert-path", hopper, check=False)
     assert_input_error(result, "Hopper-v5.npz", "dimension")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_experts_of_another_env_with_the_same_spaces_are_rejected_by_their_json(tmp_path):
+    """HalfCheetah and Walker2d share their spaces (17 and 6): the sidecar's env_id tells them apart."""
+    cheetah = os.path.join(ROOT, "experts", "HalfCheetah-v5.npz")
+    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "Walker2d-v5", "--expert-path", cheetah, check=False)
+    assert_input_error(result, "HalfCheetah-v5.npz", "made for HalfCheetah-v5", "not Walker2d-v5")
     assert not (tmp_path / "runs").exists()
