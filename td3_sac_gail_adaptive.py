@@ -327,11 +327,12 @@ def check_finite(step: int, **quantities) -> None:
 
 def learning_progress(recent, previous) -> float:
     """g^_t = (mean R^A over the newest K - mean over the K before) / (std over the 2K + 1e-8)."""
-    recent, previous = torch.as_tensor(recent, dtype=torch.float64), torch.as_tensor(previous, dtype=torch.float64)
+    recent, previous = (torch.as_tensor(x, dtype=torch.float64).reshape(-1) for x in (recent, previous))
     pooled = torch.cat([recent, previous])
     if not (recent.numel() and previous.numel() and torch.isfinite(pooled).all()):
         raise ValueError("learning_progress needs two non-empty windows of finite R^A")
-    return float((recent.mean() - previous.mean()) / (pooled.std(correction=0) + 1e-8))
+    scale = float(pooled.abs().max()) or 1.0  # the same ratio, on R^A / scale, so that no square overflows
+    return float(((recent / scale).mean() - (previous / scale).mean()) / ((pooled / scale).std(correction=0) + 1e-8 / scale))
 
 
 def learning_signal(progress: float, target_progress: float) -> float:
@@ -342,11 +343,11 @@ def learning_signal(progress: float, target_progress: float) -> float:
 def next_exploration_weight(weight: float, progress: float, *, target_progress: float, adaptation_rate: float,
                             max_change: float, min_weight: float, max_weight: float) -> float:  # fmt: skip
     """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max)."""
-    if math.isnan(progress):
-        raise ValueError("next_exploration_weight: the progress is NaN")
+    if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0):
+        raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0")
     change = adaptation_rate * learning_signal(progress, target_progress)
     change = max(-max_change, min(max_change, change))
-    return max(min_weight, min(max_weight, weight + change))
+    return float(max(min_weight, min(max_weight, weight + change)))
 
 
 @torch.no_grad()

@@ -111,3 +111,22 @@ def test_a_nan_progress_is_rejected_rather_than_moving_the_weight():
     # an infinite progress is a saturated signal, g = -1 or +1, so w moves by the step bound
     assert next_exploration_weight(0.1, math.inf, **DEFAULTS) == pytest.approx(0.09)
     assert next_exploration_weight(0.1, -math.inf, **DEFAULTS) == pytest.approx(0.11)
+
+
+def test_learning_progress_is_scale_safe_and_flattens_its_windows():
+    # squares of 1e200 overflow float64; the ratio does not depend on the scale, so it is 2 here too
+    assert learning_progress([1e200, 1e200], [-1e200, -1e200]) == pytest.approx(2.0)
+    assert learning_progress(np.ones((3, 1)), np.zeros(3)) == pytest.approx(2.0)  # (K, 1) against (K,)
+    assert learning_progress(2.0, 0.0) == pytest.approx(2.0)  # one value per window
+
+
+@pytest.mark.parametrize("bad", [dict(weight=math.nan), dict(weight=math.inf), dict(max_change=math.nan),
+                                 dict(adaptation_rate=math.nan), dict(adaptation_rate=math.inf), dict(target_progress=0.0)])  # fmt: skip
+def test_next_exploration_weight_rejects_arguments_it_cannot_step_with(bad):
+    arguments = {**DEFAULTS, "weight": 0.1, **bad}
+    with pytest.raises(ValueError):
+        next_exploration_weight(arguments.pop("weight"), 0.0, **arguments)
+
+
+def test_next_exploration_weight_returns_a_float():
+    assert type(next_exploration_weight(0, 5.0, **{**DEFAULTS, "min_weight": 0, "max_weight": 1})) is float
