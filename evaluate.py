@@ -33,12 +33,16 @@ def _as_returns(returns: Sequence[float]) -> np.ndarray:
     values = np.asarray(returns, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise ValueError("need at least one return")
+    if not np.all(np.isfinite(values)):
+        raise ValueError("returns must be finite")
     return values
 
 
 def expert_surpassing_rate(returns: Sequence[float], expert_mean_return: float) -> float:
     """P_E = 100 * #{R_i > R_e} / N. A return equal to the expert mean does not surpass it."""
     values = _as_returns(returns)
+    if not math.isfinite(expert_mean_return):
+        raise ValueError("the expert mean return must be finite")
     return 100.0 * float(np.count_nonzero(values > expert_mean_return)) / values.size
 
 
@@ -63,6 +67,8 @@ def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[
     num_episodes = values.size
     if num_episodes < window:
         return None
+    if not np.all(np.isfinite(values)):
+        raise ValueError("returns must be finite")
     cumulative = np.concatenate([[0.0], np.cumsum(values)])
     trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
     final_level = values[-max(window, math.ceil(0.1 * num_episodes)) :].mean()  # F
@@ -80,7 +86,8 @@ def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[
 
 def normalized_return(mean_return: float, expert_mean_return: float) -> float:
     """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies."""
-    return float(mean_return / expert_mean_return) if expert_mean_return != 0 else float("nan")
+    mean_return, expert_mean_return = float(mean_return), float(expert_mean_return)
+    return mean_return / expert_mean_return if expert_mean_return != 0 else float("nan")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -103,11 +110,12 @@ def make_checked_env(env_id: str, **kwargs):
 
     try:
         env = gym.make(env_id, **kwargs)
-    except gym.error.Error as error:
-        raise InputError(f"--env-id: unknown environment {env_id!r} ({error})") from None
-    if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
+    except Exception as error:  # gym.error.Error, or the import of an `module:Env-v0` id failing
+        raise InputError(f"--env-id: unknown environment {env_id!r} ({type(error).__name__}: {error})") from None
+    spaces = (env.observation_space, env.action_space)
+    if not all(isinstance(space, gym.spaces.Box) and len(space.shape) == 1 for space in spaces):
         env.close()
-        raise InputError(f"--env-id: {env_id!r} needs Box observation and action spaces")
+        raise InputError(f"--env-id: {env_id!r} needs 1-D Box observation and action spaces")
     return env
 
 
@@ -222,7 +230,7 @@ def _sidecar_env_id(path: str) -> Optional[str]:
     try:
         with open(os.path.splitext(path)[0] + ".json") as file:
             env_id = json.load(file).get("env_id")
-    except (OSError, ValueError, AttributeError, UnicodeDecodeError):
+    except (OSError, ValueError, AttributeError, UnicodeDecodeError, RecursionError):
         return None
     return env_id if isinstance(env_id, str) else None
 
@@ -241,7 +249,7 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
         value = float(meta["expert_mean_return"])
     except KeyError:
         raise InputError(f"{path}: experts json lacks expert_mean_return") from None
-    except (OSError, ValueError, TypeError, UnicodeDecodeError) as error:
+    except (OSError, ValueError, TypeError, UnicodeDecodeError, RecursionError) as error:
         raise InputError(f"{path}: cannot read experts json ({type(error).__name__})") from None
     if not math.isfinite(value):
         raise InputError(f"{path}: expert_mean_return is not finite")
@@ -249,7 +257,9 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
         raise InputError(f"{path}: experts were made for {meta['env_id']}, not {env_id}")
     data_path = path[: -len(".json")] + ".npz"
     if os.path.exists(data_path):
-        load_experts(data_path, obs_dim, act_dim, env_id)
+        data_mean = float(load_experts(data_path, obs_dim, act_dim, env_id)["episode_returns"].mean())
+        if not math.isclose(value, data_mean, rel_tol=1e-6, abs_tol=1e-6):
+            raise InputError(f"{path}: expert_mean_return {value:.6g} is not the mean episode return {data_mean:.6g} of {data_path}")
     return value
 
 
@@ -350,8 +360,12 @@ def read_run(run_dir: str) -> dict:
         with open(os.path.join(run_dir, "config.json")) as file:
             config = json.load(file)
         env_id, name, seed = config["env_id"], config["exp_name"], int(config["seed"])
-    except (OSError, ValueError, KeyError, TypeError) as error:
+        if not (isinstance(env_id, str) and isinstance(name, str)):
+            raise TypeError("env_id and exp_name must be strings")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise InputError(f"{run_dir}: unreadable config.json ({type(error).__name__}: {error})") from None
+    alpha = config.get("alpha")
+    alpha = alpha if isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and math.isfinite(alpha) else None
     import csv
 
     try:
@@ -360,7 +374,7 @@ def read_run(run_dir: str) -> dict:
         steps = [int(row["global_step"]) for row in rows]
         returns = [float(row["return"]) for row in rows]
         weights = [float(row["exploration_weight"]) for row in rows]
-    except (OSError, ValueError, KeyError, TypeError) as error:
+    except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
         raise InputError(f"{run_dir}: unreadable episodes.csv ({type(error).__name__}: {error})") from None
     eval_path = os.path.join(run_dir, "eval.json")
     if not os.path.exists(eval_path):
@@ -373,7 +387,9 @@ def read_run(run_dir: str) -> dict:
         raise InputError(f"{eval_path}: unreadable ({type(error).__name__}: {error})") from None
     if not test_returns:
         raise InputError(f"{eval_path}: holds no test returns")
-    return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": config.get("alpha"),
+    if not all(math.isfinite(value) for value in [*returns, *test_returns, expert_mean]):
+        raise InputError(f"{run_dir}: holds a NaN or inf return (in episodes.csv or eval.json)")
+    return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
             "expert_mean_return": expert_mean}  # fmt: skip
 
@@ -558,7 +574,10 @@ def report(args: ReportArgs) -> tuple[list[str], list[str]]:
     if args.window < 1:
         raise InputError("--window must be >= 1")
     runs, skipped = collect_runs(args.runs)
-    os.makedirs(args.out, exist_ok=True)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as error:
+        raise InputError(f"--out {args.out}: cannot make the folder ({error.strerror or error})") from None
     rows = summarize(runs, args.window)
     written = write_tables(rows, args.out) + plot_report(runs, rows, args.out, args.window)
     return written, skipped
@@ -597,18 +616,28 @@ def evaluate_checkpoint(args: Args) -> dict:
         seed = args.seed if args.seed is not None else int(run_args["seed"])
     except (KeyError, TypeError, ValueError):
         raise InputError(f"{args.checkpoint}: its args name no env_id and seed; give --env-id and --seed") from None
+    if not isinstance(env_id, str):
+        raise InputError(f"{args.checkpoint}: its args' env_id {env_id!r} is not a name; give --env-id")
+    if seed < 0:
+        raise InputError(f"--seed {seed}: must be >= 0")
     env = make_checked_env(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
     try:
-        policy = deterministic_policy(actor_state)
         fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] == obs_dim
-    except (KeyError, AttributeError, TypeError) as error:
-        raise InputError(f"{args.checkpoint}: the actor is not this project's (trunk.<i>, mean, action_scale, action_bias): {error!r}") from None
-    if not fits:
+        policy = deterministic_policy(actor_state)
+        action = policy(np.zeros(obs_dim, dtype=np.float32)) if fits else None  # one dry pass
+    except Exception as error:  # missing keys, odd layer names, shapes or dtypes that do not chain
+        raise InputError(f"{args.checkpoint}: the actor is not this project's (trunk.<i>, mean, action_scale, action_bias): "
+                         f"{type(error).__name__}: {error}") from None  # fmt: skip
+    if not fits or np.shape(action) != (act_dim,):
         raise InputError(f"{args.checkpoint}: the actor does not fit {env_id}'s spaces")
+    if not np.all(np.isfinite(action)):
+        raise InputError(f"{args.checkpoint}: the actor's actions are not finite (NaN or inf in its weights?)")
     returns = run_test_episodes(policy, env_id, seed, args.episodes)
+    if not np.all(np.isfinite(returns)):
+        raise InputError(f"{args.checkpoint}: the actor's test returns are not finite")
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
     report.update(test_report(returns, expert_mean_return))
     write_json_atomic(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "eval.json"), report)

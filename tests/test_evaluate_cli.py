@@ -126,6 +126,25 @@ def test_cli_checkpoints_it_cannot_use(tmp_path, checkpoint, tiny_experts):
     state = torch.load(checkpoint, weights_only=True)
     torch.save({**state, "actor": {"net.0.weight": torch.zeros(2, 2)}}, tmp_path / "foreign_actor.pt")
     torch.save({**state, "args": {}}, tmp_path / "no_env.pt")
-    for name, words in [("truncated.pt", ["cannot read"]), ("foreign_actor.pt", ["not this project's"]), ("no_env.pt", ["--env-id"])]:
+    torch.save({**state, "actor": {**state["actor"], "trunk.2.weight": torch.zeros(256, 64)}}, tmp_path / "unchained.pt")
+    torch.save({**state, "actor": {**state["actor"], "mean.bias": torch.full_like(state["actor"]["mean.bias"], float("nan"))}},
+               tmp_path / "nan_actor.pt")  # fmt: skip
+    cases = [("truncated.pt", ["cannot read"]), ("foreign_actor.pt", ["not this project's"]), ("no_env.pt", ["--env-id"]),
+             ("unchained.pt", ["not this project's"]), ("nan_actor.pt", ["not finite"])]  # fmt: skip
+    for name, words in cases:
         result = run_script(tmp_path, "evaluate.py", "--checkpoint", tmp_path / name, "--experts", experts, "--episodes", 1, check=False)
         assert_input_error(result, name, *words)
+
+
+def test_cli_refuses_a_json_whose_mean_is_not_its_data_s(tmp_path, checkpoint, tiny_experts):
+    source = tiny_experts(ENV) / "experts"
+    (tmp_path / "side.npz").write_bytes((source / f"{ENV}.npz").read_bytes())
+    meta = json.loads((source / f"{ENV}.json").read_text())
+    (tmp_path / "side.json").write_text(json.dumps({**meta, "expert_mean_return": meta["expert_mean_return"] + 50.0}))
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "side.json", "--episodes", 1, check=False)
+    assert_input_error(result, "side.json", "is not the mean episode return")
+
+
+def test_cli_an_env_id_whose_module_does_not_import(tmp_path, checkpoint):
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "x.json", "--env-id", "nomodule:Thing-v0", check=False)
+    assert_input_error(result, "--env-id", "nomodule:Thing-v0")

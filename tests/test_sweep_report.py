@@ -151,3 +151,30 @@ def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
     assert float(low["convergence_episode"]) == 15.0 and int(low["n_converged"]) == 2
     high = rows["alpha_0.001"]
     assert float(high["expert_surpassing_rate"]) == 50.0 and float(high["mean_return"]) == 15.0
+
+
+def test_report_skips_broken_runs_and_refuses_an_unusable_out(tmp_path):
+    runs = tmp_path / "runs"
+    write_fake_run(runs / "good", "Hopper-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+    write_fake_run(runs / "nan_test", "Hopper-v5", "fixed", 2, 1e-3, [5.0, float("nan")], [0.0] * 30)
+    write_fake_run(runs / "nan_train", "Hopper-v5", "fixed", 3, 1e-3, [5.0, 15.0], [0.0] * 29 + [float("nan")])
+    write_fake_run(runs / "list_env", "Hopper-v5", "fixed", 4, 1e-3, [5.0, 15.0], [0.0] * 30)
+    (runs / "list_env" / "config.json").write_text(json.dumps({"env_id": ["Hopper-v5"], "exp_name": "fixed", "seed": 4}))
+    write_fake_run(runs / "str_alpha", "Hopper-v5", "other", 5, "0.01", [5.0, 15.0], [0.0] * 30)
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out")
+    assert "3 run(s) skipped" in result.stdout and "NaN or inf" in result.stdout and "must be strings" in result.stdout
+    with open(tmp_path / "out" / "summary.csv") as file:
+        rows = {row["config"]: row for row in csv.DictReader(file)}
+    assert set(rows) == {"fixed", "other"} and int(rows["fixed"]["n"]) == 1  # a string alpha is dropped, not compared
+    (tmp_path / "afile").write_text("")
+    for out in ("afile", "afile/sub"):
+        result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", out, check=False)
+        assert_input_error(result, f"--out {out}", "cannot make the folder")
+
+
+def test_metrics_refuse_non_finite_returns():
+    for function in (reward_sd, lambda r: expert_surpassing_rate(r, 1.0), convergence_episode):
+        with pytest.raises(ValueError, match="finite"):
+            function([1.0] * 25 + [float("nan")])
+    with pytest.raises(ValueError, match="finite"):
+        expert_surpassing_rate([1.0, 2.0], float("nan"))
