@@ -19,7 +19,7 @@ import random
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Literal, Optional
 
 import gymnasium as gym
@@ -283,6 +283,10 @@ def save_atomic(obj, path: str) -> None:
         raise InputError(f"{path}: cannot write the checkpoint ({error.strerror or error}); the previous one is intact") from None
 
 
+RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "checkpoint_every", "torch_threads", "cuda")
+RESUME_FLAGS = ", ".join("--" + key.replace("_", "-") for key in RESUME_OVERRIDES)
+
+
 def load_checkpoint(args: Args):
     """The checkpoint in --resume's folder and the run's own settings. Refuses another script's,
     another env's or another format's checkpoint."""
@@ -301,7 +305,14 @@ def load_checkpoint(args: Args):
     run_env = checkpoint["args"]["env_id"]
     if args.env_id not in (Args.env_id, run_env):
         raise InputError(f"--env-id {args.env_id}: the run in {args.resume} is on {run_env}")
-    return Args(**{**checkpoint["args"], "resume": args.resume}), checkpoint
+    # flags given with --resume: the schedule may change, the learning settings may not
+    given = {f.name: getattr(args, f.name) for f in fields(Args) if getattr(args, f.name) != f.default and f.name != "resume"}
+    changed = sorted(key for key, value in given.items() if key not in RESUME_OVERRIDES and value != checkpoint["args"].get(key))
+    if changed:
+        flags = ", ".join("--" + key.replace("_", "-") for key in changed)
+        raise InputError(f"--resume {args.resume}: a resumed run keeps its own settings; drop {flags} (only {RESUME_FLAGS} may change)")
+    overrides = {key: value for key, value in given.items() if key in RESUME_OVERRIDES}
+    return Args(**{**checkpoint["args"], **overrides, "resume": args.resume}), checkpoint
 
 
 def check_finite(step: int, **quantities) -> None:
@@ -314,7 +325,12 @@ def check_finite(step: int, **quantities) -> None:
 def check_args(args: Args) -> None:
     """One-line errors for invalid settings, before anything is built."""
     checks = [
-        (args.alpha >= 0, "--alpha must be >= 0"),
+        (0 <= args.alpha < math.inf, "--alpha must be finite and >= 0"),
+        (args.seed >= 0, "--seed must be >= 0"),
+        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr, args.disc_lr)), "--policy-lr, --q-lr and --disc-lr must be finite and > 0"),
+        (args.hidden_dim >= 1 and args.disc_hidden_dim >= 1, "--hidden-dim and --disc-hidden-dim must be >= 1"),
+        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
+         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),  # fmt: skip
         (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.total_episodes >= 0, "--total-episodes must be >= 0"),
@@ -323,7 +339,7 @@ def check_args(args: Args) -> None:
         (args.learning_starts >= 0, "--learning-starts must be >= 0"),
         (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
         (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
-        (args.gradient_penalty >= 0, "--gradient-penalty must be >= 0"),
+        (0 <= args.gradient_penalty < math.inf, "--gradient-penalty must be finite and >= 0"),
         (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
         (args.reseed_every >= 1, "--reseed-every must be >= 1"),
         (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
@@ -365,10 +381,10 @@ def main(args: Args) -> None:
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
         run_dir = os.path.join("runs", run_name)
         os.makedirs(run_dir, exist_ok=True)
-        write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
     else:
         run_dir = args.resume.rstrip("/")
         run_name = os.path.basename(run_dir)
+    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))  # a resumed run's schedule may have changed
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
     # a resumed run drops the events logged after its checkpoint, so nothing is duplicated
     writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)
@@ -404,7 +420,10 @@ def main(args: Args) -> None:
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
     disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr, fused=fused)
-    rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
+    try:
+        rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
+    except MemoryError:
+        raise InputError(f"--buffer-size {args.buffer_size}: the replay buffer does not fit in memory") from None
 
     # hot-loop constants, read once
     gamma, tau, batch_size, alpha = args.gamma, args.tau, args.batch_size, args.alpha
@@ -471,8 +490,12 @@ def main(args: Args) -> None:
     csv_path = os.path.join(run_dir, "episodes.csv")
     rows = [["episode", "global_step", "return", "length", "exploration_weight"]]
     if checkpoint is not None:
-        with open(csv_path, newline="") as file:
-            rows = list(csv.reader(file))[: episode + 1]
+        header, rows = rows[0], []
+        if os.path.isfile(csv_path):
+            with open(csv_path, newline="") as file:
+                rows = list(csv.reader(file))[: episode + 1]
+        if len(rows) != episode + 1 or rows[0] != header:
+            raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
     with open(csv_path, "w", newline="") as file:
         csv.writer(file).writerows(rows)
     csv_file = open(csv_path, "a", newline="")

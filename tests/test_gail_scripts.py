@@ -133,6 +133,12 @@ INVALID = {
     "--max-weight 1.5": "--max-weight",
     "--alpha -0.1": "--alpha",
     "--gp-frequency 0": "--gp-frequency",
+    "--alpha inf": "--alpha",
+    "--seed -1": "--seed",
+    "--policy-lr -1": "--policy-lr",
+    "--disc-lr nan": "--disc-lr",
+    "--hidden-dim 0": "--hidden-dim",
+    "--target-noise -0.2": "--target-noise",
 }
 
 
@@ -165,3 +171,9 @@ def test_experts_of_another_env_with_the_same_spaces_are_rejected_by_their_json(
     result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "Walker2d-v5", "--expert-path", cheetah, check=False)
     assert_input_error(result, "HalfCheetah-v5.npz", "made for HalfCheetah-v5", "not Walker2d-v5")
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_replay_buffer_too_large_for_memory_is_one_line(tmp_path, tiny_experts):
+    hopper = tiny_experts("Hopper-v5") / "experts" / "Hopper-v5.npz"
+    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--expert-path", hopper, "--buffer-size", 10**12, check=False)
+    assert_input_error(result, "--buffer-size", "does not fit in memory")

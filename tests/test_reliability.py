@@ -1,6 +1,7 @@
 """Interruption, resume, determinism, the NaN guard and bad checkpoints, on real runs."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -130,6 +131,33 @@ def test_resume_refuses_another_format(finished_run, tmp_path):
     torch.save(checkpoint, other / "checkpoint.pt")
     result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", other, check=False)
     assert_input_error(result, "format 999")
+
+
+def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(finished_run, tmp_path):
+    folder, run_dir = finished_run
+    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--alpha", 0.5, "--batch-size", 32, check=False)
+    assert_input_error(result, "--alpha, --batch-size", "keeps its own settings")
+    copy = tmp_path / "longer"
+    subprocess.run(["cp", "-r", str(run_dir), str(copy)], check=True)
+    run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 500, "--batch-size", 64)  # 64: as stored
+    rows = csv_rows(copy / "episodes.csv")
+    assert rows[0][0] == "episode" and [int(row[0]) for row in rows[1:]] == list(range(1, len(rows)))
+    assert torch.load(copy / "checkpoint.pt", weights_only=False)["global_step"] == 500
+    assert json.loads((copy / "config.json").read_text())["total_timesteps"] == 500
+
+
+@pytest.mark.parametrize("damage", ["missing", "empty", "short"])
+def test_resume_refuses_an_episodes_csv_that_lost_rows(finished_run, tmp_path, damage):
+    folder, run_dir = finished_run
+    copy = tmp_path / "damaged"
+    subprocess.run(["cp", "-r", str(run_dir), str(copy)], check=True)
+    rows = csv_rows(copy / "episodes.csv")
+    if damage == "missing":
+        os.remove(copy / "episodes.csv")
+    else:
+        (copy / "episodes.csv").write_text("" if damage == "empty" else "\n".join(",".join(row) for row in rows[:-1]) + "\n")
+    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, check=False)
+    assert_input_error(result, "episodes.csv", "cannot continue")
 
 
 def test_resume_refuses_a_folder_that_is_not_a_run(tmp_path):
