@@ -290,6 +290,7 @@ def train_seed(args: Args, seed: int, run_dir: str, device) -> tuple[Actor, floa
             raise InputError(f"{checkpoint_path}: cannot read checkpoint ({type(error).__name__}); delete it to start this seed again") from None
         if ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("script") != "generate_experts" or ckpt["args"]["env_id"] != args.env_id:
             raise InputError(f"{checkpoint_path}: not a generate_experts checkpoint for {args.env_id} (format {CHECKPOINT_FORMAT})")
+        check_same_settings(args, ckpt["args"], checkpoint_path)
         if ckpt["global_step"] > args.total_timesteps:
             raise InputError(f"{checkpoint_path}: trained for {ckpt['global_step']} steps, more than --total-timesteps {args.total_timesteps}")
         actor.load_state_dict(ckpt["actor"])
@@ -501,6 +502,19 @@ def select_top_episodes(rollouts: dict[int, dict[str, np.ndarray]], k: int):
     return dataset, sources
 
 
+# the settings that shape a trained seed; the others (workers, threads, budget, rollouts, k, paths) may change
+RUN_ONLY_KEYS = ("exp_name", "seed", "num_seeds", "workers", "torch_threads", "cuda", "total_timesteps",
+                 "rollout_episodes", "num_expert_episodes", "checkpoint_every", "output_dir", "overwrite")  # fmt: skip
+
+
+def check_same_settings(args: Args, stored: dict, path: str) -> None:
+    """Refuse to reuse a seed trained with other learning settings: the json would misstate its provenance."""
+    changed = [key for key, value in asdict(args).items() if key not in RUN_ONLY_KEYS and key in stored and stored[key] != value]
+    if changed:
+        settings = ", ".join(f"--{key.replace('_', '-')} {stored[key]}" for key in changed)
+        raise InputError(f"{path}: this seed was trained with {settings}; rerun with that, or give another --exp-name")
+
+
 def seed_dir(args: Args, seed: int) -> str:
     return os.path.join("runs", args.exp_name, args.env_id, f"seed_{seed}")
 
@@ -518,10 +532,12 @@ def run_seeds(args: Args, seeds: list[int]) -> None:
         run_dir = seed_dir(args, seed)
         rollouts_path = os.path.join(run_dir, "rollouts.npz")
         if os.path.exists(rollouts_path):
-            with np.load(rollouts_path) as done:
-                if int(done["total_timesteps"]) == args.total_timesteps and len(done["episode_returns"]) == args.rollout_episodes:
-                    print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
-                    continue
+            done = load_rollouts(rollouts_path)
+            if int(done["total_timesteps"]) == args.total_timesteps and len(done["episode_returns"]) == args.rollout_episodes:
+                model_path = os.path.join(run_dir, "model.pt")
+                check_same_settings(args, load_model(model_path)["args"], model_path)
+                print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
+                continue
         actor, train_time = train_seed(args, seed, run_dir, device)
         start = time.time() - train_time
         data = rollout(actor, args.env_id, seed, args.rollout_episodes, device)
@@ -531,6 +547,27 @@ def run_seeds(args: Args, seeds: list[int]) -> None:
         os.replace(tmp_path, rollouts_path)
         returns = data["episode_returns"]
         print(f"[{args.env_id} seed {seed}] deterministic rollouts: {returns.mean():.1f} +- {returns.std():.1f}", flush=True)
+
+
+def load_rollouts(path: str) -> dict[str, np.ndarray]:
+    """A seed's rollouts.npz, or an InputError that says how to redo it."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            rollouts = {key: data[key] for key in data.files}
+        int(rollouts["total_timesteps"]), float(rollouts["wall_time_s"]), len(rollouts["episode_returns"])
+        return rollouts
+    except Exception as error:
+        raise InputError(f"{path}: unreadable rollouts ({type(error).__name__}); delete it to roll the seed out again") from None
+
+
+def load_model(path: str) -> dict:
+    """A seed's model.pt (its actor and the args it was trained with)."""
+    try:
+        model = torch.load(path, map_location="cpu", weights_only=True)
+        model["actor"], model["args"]["env_id"]
+        return model
+    except Exception as error:
+        raise InputError(f"{path}: unreadable or missing seed model ({type(error).__name__}); delete the seed's rollouts.npz to roll it out again") from None
 
 
 def worker_main(args: Args, seeds: list[int]) -> None:
@@ -546,6 +583,11 @@ def worker_main(args: Args, seeds: list[int]) -> None:
 def check_args(args: Args) -> None:
     checks = [
         (args.num_seeds >= 1, "--num-seeds must be >= 1"),
+        (args.seed >= 0, "--seed must be >= 0"),
+        (args.hidden_dim >= 1, "--hidden-dim must be >= 1"),
+        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr)), "--policy-lr and --q-lr must be finite and > 0"),
+        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
+         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
         (args.workers >= 1, "--workers must be >= 1"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.batch_size >= 1, "--batch-size must be >= 1"),
@@ -556,7 +598,7 @@ def check_args(args: Args) -> None:
         (args.rollout_episodes >= 1, "--rollout-episodes must be >= 1"),
         (1 <= args.num_expert_episodes <= args.num_seeds * args.rollout_episodes,
          "--num-expert-episodes must be between 1 and num_seeds * rollout_episodes"),
-        (args.alpha > 0, "--alpha must be > 0"),
+        (0 < args.alpha < math.inf, "--alpha must be finite and > 0"),
         (0 < args.tau <= 1, "--tau must be in (0, 1]"),
         (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
         (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
@@ -598,8 +640,7 @@ def main(args: Args) -> None:
 
     rollouts, per_seed = {}, []
     for seed in seeds:
-        with np.load(os.path.join(seed_dir(args, seed), "rollouts.npz")) as data:
-            rollouts[seed] = {key: data[key] for key in data.files}
+        rollouts[seed] = load_rollouts(os.path.join(seed_dir(args, seed), "rollouts.npz"))
         per_seed.append({
             "seed": seed, "total_timesteps": int(rollouts[seed]["total_timesteps"]),
             "wall_time_s": float(rollouts[seed]["wall_time_s"]),
@@ -611,7 +652,7 @@ def main(args: Args) -> None:
     # the best seed's actor ships next to the data, so that evaluate.py can re-check the expert
     best_seed = max(seeds, key=lambda s: rollouts[s]["episode_returns"].mean())
     os.makedirs(os.path.join(args.output_dir, args.env_id), exist_ok=True)
-    best = torch.load(os.path.join(seed_dir(args, best_seed), "model.pt"), weights_only=True)
+    best = load_model(os.path.join(seed_dir(args, best_seed), "model.pt"))
     torch.save(best, os.path.join(args.output_dir, args.env_id, "model.pt"))
 
     tmp_path = os.path.join(args.output_dir, f"{args.env_id}.tmp.npz")

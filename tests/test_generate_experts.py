@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -57,6 +58,26 @@ def test_resume_skips_a_finished_seed(tiny_experts):
     assert meta["seeds"] == [1, 2] and len(meta["per_seed"]) == 2
 
 
+def test_a_rerun_with_other_learning_settings_does_not_reuse_the_seeds(tiny_experts):
+    folder = tiny_experts("LunarLanderContinuous-v3")
+    flags = ("--env-id", "LunarLanderContinuous-v3", *TINY_EXPERT_FLAGS, "--overwrite", "--output-dir", "other")
+    result = run_script(folder, "generate_experts.py", *flags, "--alpha", 0.5, check=False)
+    assert_input_error(result, "seed_1/model.pt", "trained with --alpha 0.2", "--exp-name")
+    assert not (folder / "other").exists()
+
+
+@pytest.mark.parametrize("damage", ["junk rollouts", "no model"])
+def test_a_damaged_seed_folder_is_one_line(tiny_experts, tmp_path, damage):
+    shutil.copytree(tiny_experts("LunarLanderContinuous-v3") / "runs", tmp_path / "runs")
+    run_dir = tmp_path / "runs" / "experts" / "LunarLanderContinuous-v3" / "seed_1"
+    if damage == "junk rollouts":
+        (run_dir / "rollouts.npz").write_bytes(b"junk")
+    else:
+        (run_dir / "model.pt").unlink()
+    result = run_script(tmp_path, "generate_experts.py", "--env-id", "LunarLanderContinuous-v3", *TINY_EXPERT_FLAGS, check=False)
+    assert_input_error(result, "seed_1/rollouts.npz" if damage == "junk rollouts" else "seed_1/model.pt", "delete")
+
+
 def test_unknown_env_id(tmp_path):
     result = run_script(tmp_path, "generate_experts.py", "--env-id", "NoSuchEnv-v0", check=False)
     assert_input_error(result, "--env-id", "NoSuchEnv-v0")
@@ -72,9 +93,10 @@ def test_existing_experts_file_is_not_overwritten(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
-def test_bad_flag_value(tmp_path):
-    result = run_script(tmp_path, "generate_experts.py", "--num-seeds", 0, check=False)
-    assert_input_error(result, "--num-seeds")
+@pytest.mark.parametrize("flag, value", [("--num-seeds", 0), ("--seed", -1), ("--hidden-dim", 0), ("--q-lr", "nan"), ("--alpha", "inf")])
+def test_bad_flag_value(tmp_path, flag, value):
+    result = run_script(tmp_path, "generate_experts.py", flag, value, check=False)
+    assert_input_error(result, flag)
 
 
 def replay_buffer_after(tmp_path, env_id, steps, *flags):
