@@ -168,8 +168,8 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
         raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
     for key, value in raw.items():
-        if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_):
-            raise InputError(f"{path}: {key} has non-numeric dtype {value.dtype}")
+        if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
+            raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
     derive_episode_arrays(path, raw)
     missing = [key for key in EXPERT_KEYS if key not in raw]
     if missing:
@@ -215,6 +215,8 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     for key, value in data.items():
         if not np.all(np.isfinite(value)):
             raise InputError(f"{path}: {key} holds NaN or inf")
+    if not np.all((data["terminations"] == 0) | (data["terminations"] == 1)):
+        raise InputError(f"{path}: terminations must be 0 or 1 (or booleans)")
     if obs_dim is not None and observations.shape[1] != obs_dim:
         raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
     if act_dim is not None and actions.shape[1] != act_dim:
@@ -610,7 +612,8 @@ def evaluate_checkpoint(args: Args) -> dict:
     except KeyError as error:
         raise InputError(f"{args.checkpoint}: checkpoint lacks {error}") from None
     except Exception as error:
-        raise InputError(f"{args.checkpoint}: cannot read checkpoint ({type(error).__name__})") from None
+        hint = "; a run's checkpoint.pt is for --resume, evaluate its model.pt" if os.path.basename(args.checkpoint) == "checkpoint.pt" else ""
+        raise InputError(f"{args.checkpoint}: cannot read checkpoint ({type(error).__name__}){hint}") from None
     try:
         env_id = args.env_id or run_args["env_id"]
         seed = args.seed if args.seed is not None else int(run_args["seed"])
@@ -640,8 +643,21 @@ def evaluate_checkpoint(args: Args) -> dict:
         raise InputError(f"{args.checkpoint}: the actor's test returns are not finite")
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
     report.update(test_report(returns, expert_mean_return))
-    write_json_atomic(os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "eval.json"), report)
+    eval_path = os.path.join(os.path.dirname(os.path.abspath(args.checkpoint)), "eval.json")
+    report.update(_training_facts(eval_path))
+    write_json_atomic(eval_path, report)
     return report
+
+
+def _training_facts(eval_path: str) -> dict:
+    """What a training run's own eval.json says about training (its name, its convergence episode), kept
+    when evaluate.py rewrites the file, so that a re-evaluation loses nothing the report needs."""
+    try:
+        with open(eval_path) as file:
+            previous = json.load(file)
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        return {}
+    return {key: previous[key] for key in ("run_name", "convergence_episode") if isinstance(previous, dict) and key in previous}
 
 
 def main(argv: Optional[list[str]] = None) -> None:

@@ -47,6 +47,8 @@ BAD_FILES = {
     "holds NaN": (dict(observations=np.full((4, 8), np.nan)), "NaN"),
     "holds inf": (dict(episode_returns=np.array([1.0, np.inf])), "inf"),
     "lengths do not add up": (dict(episode_lengths=np.array([2, 3])), "episode_lengths"),
+    "terminations not 0 or 1": (dict(terminations=np.array([0.0, 7.0, 0.0, 1.0])), "terminations"),
+    "complex observations": (dict(observations=np.zeros((4, 8), dtype=complex)), "non-real"),
     "another env's spaces": (dict(observations=np.zeros((4, 11)), next_observations=np.zeros((4, 11))), "dimension"),
 }
 
@@ -148,3 +150,17 @@ def test_cli_refuses_a_json_whose_mean_is_not_its_data_s(tmp_path, checkpoint, t
 def test_cli_an_env_id_whose_module_does_not_import(tmp_path, checkpoint):
     result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "x.json", "--env-id", "nomodule:Thing-v0", check=False)
     assert_input_error(result, "--env-id", "nomodule:Thing-v0")
+
+
+def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_path, checkpoint, tiny_experts):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.pt").write_bytes(checkpoint.read_bytes())
+    (run / "eval.json").write_text(json.dumps({"run_name": "r", "convergence_episode": 42, "mean_return": -1.0}))
+    experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
+    run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1)
+    report = json.loads((run / "eval.json").read_text())
+    assert report["run_name"] == "r" and report["convergence_episode"] == 42 and report["mean_return"] != -1.0
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts, check=False)
+    assert_input_error(result, "checkpoint.pt", "evaluate its model.pt")
