@@ -227,13 +227,19 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     return data
 
 
+def _read_json_object(path: str) -> dict:
+    """A json file's top-level object, or {} where the file is missing, unreadable or not an object."""
+    try:
+        with open(path) as file:
+            content = json.load(file)
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        return {}
+    return content if isinstance(content, dict) else {}
+
+
 def _sidecar_env_id(path: str) -> Optional[str]:
     """The env_id in the .json beside an experts .npz; None where there is no readable one."""
-    try:
-        with open(os.path.splitext(path)[0] + ".json") as file:
-            env_id = json.load(file).get("env_id")
-    except (OSError, ValueError, AttributeError, UnicodeDecodeError, RecursionError):
-        return None
+    env_id = _read_json_object(os.path.splitext(path)[0] + ".json").get("env_id")
     return env_id if isinstance(env_id, str) else None
 
 
@@ -259,7 +265,7 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
         raise InputError(f"{path}: experts were made for {meta['env_id']}, not {env_id}")
     data_path = path[: -len(".json")] + ".npz"
     if os.path.exists(data_path):
-        data_mean = float(load_experts(data_path, obs_dim, act_dim, env_id)["episode_returns"].mean())
+        data_mean = float(load_experts(data_path, obs_dim, act_dim)["episode_returns"].mean())  # this json's env is checked above
         if not math.isclose(value, data_mean, rel_tol=1e-6, abs_tol=1e-6):
             raise InputError(f"{path}: expert_mean_return {value:.6g} is not the mean episode return {data_mean:.6g} of {data_path}")
     return value
@@ -652,12 +658,8 @@ def evaluate_checkpoint(args: Args) -> dict:
 def _training_facts(eval_path: str) -> dict:
     """What a training run's own eval.json says about training (its name, its convergence episode), kept
     when evaluate.py rewrites the file, so that a re-evaluation loses nothing the report needs."""
-    try:
-        with open(eval_path) as file:
-            previous = json.load(file)
-    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
-        return {}
-    return {key: previous[key] for key in ("run_name", "convergence_episode") if isinstance(previous, dict) and key in previous}
+    previous = _read_json_object(eval_path)
+    return {key: previous[key] for key in ("run_name", "convergence_episode") if key in previous}
 
 
 def main(argv: Optional[list[str]] = None) -> None:
