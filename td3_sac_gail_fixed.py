@@ -217,7 +217,7 @@ class ReplayBuffer:
         self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.terminations = np.zeros(capacity, dtype=np.float32)
-        self.views = [torch.from_numpy(getattr(self, key)) for key in self.KEYS]
+        self.views = {key: torch.from_numpy(getattr(self, key)) for key in self.KEYS}
 
     def add(self, obs, action, next_obs, terminated):
         i = self.pos
@@ -225,9 +225,9 @@ class ReplayBuffer:
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, batch_size: int):
+    def sample(self, batch_size: int, keys: tuple[str, ...] = KEYS):
         idx = torch.randint(self.size, (batch_size,))
-        return [view[idx].to(self.device) for view in self.views]
+        return [self.views[key][idx].to(self.device) for key in keys]
 
     def state_dict(self):
         n = self.size  # the filled part only; pos tells where writing continues
@@ -428,8 +428,8 @@ def main(args: Args) -> None:
     # hot-loop constants, read once
     gamma, tau, batch_size, alpha = args.gamma, args.tau, args.batch_size, args.alpha
     policy_frequency, disc_frequency, learning_starts = args.policy_frequency, args.disc_frequency, args.learning_starts
-    gradient_penalty, reward_type, num_expert = args.gradient_penalty, args.reward_type, expert_obs.shape[0]
-    gp_frequency = args.gp_frequency
+    gradient_penalty, gp_frequency, reward_type = args.gradient_penalty, args.gp_frequency, args.reward_type
+    num_expert = expert_obs.shape[0]
     exploration_std = args.exploration_noise * actor.action_scale
     target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
     exploration_weight = args.exploration_weight  # w
@@ -488,9 +488,10 @@ def main(args: Args) -> None:
 
     # episodes.csv: a resumed run keeps the rows up to its checkpoint and appends after them
     csv_path = os.path.join(run_dir, "episodes.csv")
-    rows = [["episode", "global_step", "return", "length", "exploration_weight"]]
+    header = ["episode", "global_step", "return", "length", "exploration_weight"]
+    rows = [header]
     if checkpoint is not None:
-        header, rows = rows[0], []
+        rows = []
         if os.path.isfile(csv_path):
             with open(csv_path, newline="") as file:
                 rows = list(csv.reader(file))[: episode + 1]
@@ -530,7 +531,7 @@ def main(args: Args) -> None:
             # 1. discriminator: BCE(D(expert) -> 1, D(policy) -> 0) + lambda_gp * GP on interpolates
             if global_step % disc_frequency == 0:
                 expert_inputs = expert_inputs_all[torch.randint(num_expert, (batch_size,), device=device)]
-                policy_inputs = disc.normalize(*rb.sample(batch_size)[:2])
+                policy_inputs = disc.normalize(*rb.sample(batch_size, keys=("obs", "actions")))
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
                 disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
                 # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised). Lazily
