@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -138,7 +139,7 @@ def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(fi
     result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--alpha", 0.5, "--batch-size", 32, check=False)
     assert_input_error(result, "--alpha, --batch-size", "keeps its own settings")
     copy = tmp_path / "longer"
-    subprocess.run(["cp", "-r", str(run_dir), str(copy)], check=True)
+    shutil.copytree(run_dir, copy)
     run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 500, "--batch-size", 64)  # 64: as stored
     rows = csv_rows(copy / "episodes.csv")
     assert rows[0][0] == "episode" and [int(row[0]) for row in rows[1:]] == list(range(1, len(rows)))
@@ -150,7 +151,7 @@ def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(fi
 def test_resume_refuses_an_episodes_csv_that_lost_rows(finished_run, tmp_path, damage):
     folder, run_dir = finished_run
     copy = tmp_path / "damaged"
-    subprocess.run(["cp", "-r", str(run_dir), str(copy)], check=True)
+    shutil.copytree(run_dir, copy)
     rows = csv_rows(copy / "episodes.csv")
     if damage == "missing":
         os.remove(copy / "episodes.csv")
