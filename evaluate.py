@@ -14,6 +14,7 @@ aggregates a folder of runs into the paper's tables (markdown and CSV, mu +- sig
 
 from __future__ import annotations
 
+import csv
 import glob
 import json
 import math
@@ -275,15 +276,23 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
 # Test protocol: N deterministic episodes on environments seeded apart from training.
 # ---------------------------------------------------------------------------------------------------
 
-TEST_SEED_OFFSET = 100_000
+SEED_STREAMS = ("reseed", "test", "controller")  # [choice] one SeedSequence child per use of randomness
+
+
+def derived_seeds(seed: int, stream: str, count: int) -> list[int]:
+    """The first `count` seeds of one stream of `SeedSequence(seed)`: the env reseeds, the test episodes
+    or the controller's scoring noise (section 7). Runs with different seeds share none of them, and a
+    stream's first n seeds are the same whatever the count, so a 20-episode test is the 100's first 20."""
+    child = np.random.SeedSequence(seed).spawn(len(SEED_STREAMS))[SEED_STREAMS.index(stream)]
+    return [int(value) for value in child.generate_state(count)]
 
 
 def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100) -> list[float]:
-    """Returns of `episodes` episodes of `policy` (obs -> action), the i-th reset with seed + 100000 + i."""
+    """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream."""
     env = make_checked_env(env_id)
     returns = []
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + TEST_SEED_OFFSET + episode)
+    for episode_seed in derived_seeds(seed, "test", episodes):
+        obs, _ = env.reset(seed=episode_seed)
         episode_return, done = 0.0, False
         while not done:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
@@ -298,7 +307,8 @@ def deterministic_policy(actor_state: dict, device: str = "cpu") -> Callable[[np
     """Rebuild a = tanh(mean(s)) * scale + bias from an actor's state_dict, without its class.
 
     The contract every script's Actor keeps: a ReLU MLP `trunk.<i>` of Linear layers, a `mean` head,
-    and `action_scale` / `action_bias` buffers."""
+    and `action_scale` / `action_bias` buffers. An actor with one input more than the observation is a
+    GAIL script's, whose last input is the absorbing-state indicator: 0 for every real state."""
     import torch
 
     layer_ids = sorted({int(key.split(".")[1]) for key in actor_state if key.startswith("trunk.") and key.endswith(".weight")})
@@ -309,6 +319,8 @@ def deterministic_policy(actor_state: dict, device: str = "cpu") -> Callable[[np
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32, device=device)
+        if x.shape[-1] == layers[0][0].shape[1] - 1:
+            x = torch.cat([x, x.new_zeros(*x.shape[:-1], 1)], -1)
         for index, (weight, layer_bias) in enumerate(layers):
             x = torch.nn.functional.linear(x, weight, layer_bias)
             if index < len(layers) - 1:
@@ -330,6 +342,22 @@ def test_report(returns: Sequence[float], expert_mean_return: float) -> dict:
         "episodes": len(returns),
         "returns": [float(r) for r in returns],
     }
+
+
+def expert_policy_report(expert_path: str, expert_mean_return: float) -> Optional[dict]:
+    """The expert policy's own test, the yardstick for P_E: `<experts stem>/eval.json`, which
+    `evaluate.py --checkpoint <stem>/model.pt` writes for a shipped actor. None where there is none,
+    or where it was measured against another R_e. Top-k selection puts R_e above most of the expert's
+    own episodes, so a perfect copy of the expert scores this P_E, not 50 %."""
+    found = _read_json_object(os.path.join(os.path.splitext(expert_path)[0], "eval.json"))
+    try:
+        returns = [float(r) for r in found["returns"]]
+        same_threshold = math.isclose(float(found["expert_mean_return"]), expert_mean_return, rel_tol=1e-6, abs_tol=1e-6)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if not (returns and same_threshold and all(math.isfinite(r) for r in returns)):
+        return None
+    return {"seed": found.get("seed"), **test_report(returns, expert_mean_return)}
 
 
 def format_report(report: dict) -> str:
@@ -374,8 +402,6 @@ def read_run(run_dir: str) -> dict:
         raise InputError(f"{run_dir}: unreadable config.json ({type(error).__name__}: {error})") from None
     alpha = config.get("alpha")
     alpha = alpha if isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and math.isfinite(alpha) else None
-    import csv
-
     try:
         with open(os.path.join(run_dir, "episodes.csv"), newline="") as file:
             rows = list(csv.DictReader(file))
@@ -397,9 +423,25 @@ def read_run(run_dir: str) -> dict:
         raise InputError(f"{eval_path}: holds no test returns")
     if not all(math.isfinite(value) for value in [*returns, *test_returns, expert_mean]):
         raise InputError(f"{run_dir}: holds a NaN or inf return (in episodes.csv or eval.json)")
+    expert_policy = report.get("expert_policy")
+    try:  # the expert actor's own test, the yardstick row; optional
+        expert_policy_returns = [float(r) for r in expert_policy["returns"]] if isinstance(expert_policy, dict) else []
+    except (KeyError, TypeError, ValueError):
+        expert_policy_returns = []
+    eval_steps, eval_returns = [], []
+    evals_path = os.path.join(run_dir, "evals.csv")
+    if os.path.exists(evals_path):  # the periodic tests of --eval-every; optional
+        try:
+            with open(evals_path, newline="") as file:
+                eval_rows = list(csv.DictReader(file))
+            eval_steps = [int(row["global_step"]) for row in eval_rows]
+            eval_returns = [float(row["mean_return"]) for row in eval_rows]
+        except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+            raise InputError(f"{evals_path}: unreadable ({type(error).__name__}: {error})") from None
     return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
-            "expert_mean_return": expert_mean}  # fmt: skip
+            "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
+            "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)]}  # fmt: skip
 
 
 def collect_runs(root: str) -> tuple[list[dict], list[str]]:
@@ -442,7 +484,21 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
         row["convergence_episode"], row["convergence_episode_sd"] = mean_and_sd(converged) if converged else (None, None)
         row["n_converged"] = len(converged)
         rows.append(row)
+    for env_id in sorted({run["env_id"] for run in runs}):  # the yardstick: the expert policy's own test
+        run = next((r for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]), None)
+        if run is None:
+            continue
+        returns, expert_mean = run["expert_policy_returns"], run["expert_mean_return"]
+        row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": 1, "seeds": [], "alpha": None, "expert_mean_return": expert_mean,
+               "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0}  # fmt: skip
+        for key, value in (("mean_return", float(np.mean(returns))), ("expert_surpassing_rate", expert_surpassing_rate(returns, expert_mean)),
+                           ("normalized_return", normalized_return(float(np.mean(returns)), expert_mean)), ("reward_sd", reward_sd(returns))):  # fmt: skip
+            row[key], row[f"{key}_sd"] = value, 0.0
+        rows.append(row)
     return rows
+
+
+EXPERT_POLICY_ROW = "expert policy"
 
 
 def _pm(mean, sd, digits=1) -> str:
@@ -450,8 +506,6 @@ def _pm(mean, sd, digits=1) -> str:
 
 
 def write_tables(rows: list[dict], out: str) -> list[str]:
-    import csv
-
     written = []
     # Table III's columns for every (env, configuration)
     columns = ["env_id", "config", "n", "mean_return", "mean_return_sd", "expert_surpassing_rate", "expert_surpassing_rate_sd",
@@ -524,27 +578,52 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         plt.close(figure)
         written.append(name)
 
-    # reward curves and the exploration weight: mean +- SD over seeds against the training episode
-    for key, name, title, ylabel in (("returns", "reward_curves.png", f"Training return (trailing mean of {window} episodes)", "episodic return"),
-                                     ("weights", "exploration_weight.png", "Exploration weight w over training", "w")):  # fmt: skip
-        figure, axes = panels(f"{title}, mean ± SD over seeds")
+    def expert_line(axis, env_id):
+        expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
+        axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean")
+        low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
+        axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
+
+    # training reward curves: mean +- SD over seeds against the training episode
+    figure, axes = panels(f"Training return (trailing mean of {window} episodes), mean ± SD over seeds")
+    for axis, env_id in zip(axes, envs):
+        for config in configs:
+            series = [r["returns"] for r in runs if r["env_id"] == env_id and r["config"] == config and r["returns"]]
+            if not series:
+                continue
+            length = min(len(s) for s in series)
+            curves = np.stack([_smoothed(s, window)[:length] for s in series])
+            episodes = np.arange(1, length + 1)
+            axis.plot(episodes, curves.mean(0), color=colors[config], label=f"{config} (n={len(series)})")
+            axis.fill_between(episodes, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
+        expert_line(axis, env_id)
+        axis.set(title=env_id, xlabel="episode", ylabel="episodic return")
+        axis.legend(fontsize=7)
+    save(figure, "reward_curves.png")
+
+    # the periodic test return and w against env steps: mean +- SD over seeds, on the steps all seeds reached
+    for keys, name, title, ylabel in ((("eval_steps", "eval_returns"), "test_return.png", "Deterministic test return (--eval-every)", "test return"),
+                                      (("steps", "weights"), "exploration_weight.png", "Exploration weight w", "w")):  # fmt: skip
+        if not any(r[keys[0]] for r in runs):
+            continue
+        figure, axes = panels(f"{title} against env steps, mean ± SD over seeds")
         for axis, env_id in zip(axes, envs):
             for config in configs:
-                series = [r[key] for r in runs if r["env_id"] == env_id and r["config"] == config and r[key]]
+                series = [(np.asarray(r[keys[0]], dtype=np.float64), np.asarray(r[keys[1]], dtype=np.float64))
+                          for r in runs if r["env_id"] == env_id and r["config"] == config and r[keys[0]]]  # fmt: skip
                 if not series:
                     continue
-                length = min(len(s) for s in series)
-                curves = np.stack([_smoothed(s, window)[:length] if key == "returns" else np.asarray(s[:length]) for s in series])
-                mean, sd = curves.mean(0), curves.std(0)
-                episodes = np.arange(1, length + 1)
-                axis.plot(episodes, mean, color=colors[config], label=f"{config} (n={len(series)})")
-                axis.fill_between(episodes, mean - sd, mean + sd, color=colors[config], alpha=0.2)
-            if key == "returns":
-                expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
-                axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean")
-                low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
-                axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
-            axis.set(title=env_id, xlabel="episode", ylabel=ylabel)
+                end = min(x[-1] for x, _ in series)
+                grid = np.unique(np.concatenate([x[x <= end] for x, _ in series]))
+                if grid.size > 400:
+                    grid = np.linspace(grid[0], end, 400)
+                curves = np.stack([np.interp(grid, x, y) for x, y in series])
+                axis.plot(grid, curves.mean(0), color=colors[config], marker="o" if grid.size < 30 else None, markersize=3,
+                          label=f"{config} (n={len(series)})")  # fmt: skip
+                axis.fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
+            if keys[1] == "eval_returns":
+                expert_line(axis, env_id)
+            axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
             axis.legend(fontsize=7)
         save(figure, name)
 
@@ -600,7 +679,7 @@ class Args:
     episodes: int = 100
     """number of deterministic test episodes N"""
     seed: Optional[int] = None
-    """test seeds are seed + 100000 + i; default: the seed the checkpoint was trained with"""
+    """the test episodes' seeds come from this seed's test stream; default: the seed the checkpoint was trained with"""
     env_id: Optional[str] = None
     """default: the env the checkpoint was trained on"""
 
@@ -634,7 +713,7 @@ def evaluate_checkpoint(args: Args) -> dict:
     env.close()
     expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
     try:
-        fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] == obs_dim
+        fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] in (obs_dim, obs_dim + 1)
         policy = deterministic_policy(actor_state)
         action = policy(np.zeros(obs_dim, dtype=np.float32)) if fits else None  # one dry pass
     except Exception as error:  # missing keys, odd layer names, shapes or dtypes that do not chain

@@ -32,7 +32,7 @@ from torch.utils.tensorboard import SummaryWriter
 import evaluate
 from evaluate import InputError, fail, load_experts, make_checked_env, write_json_atomic
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: the absorbing-state indicator input, evals.csv
 SCRIPT = os.path.basename(__file__)
 
 
@@ -92,6 +92,10 @@ class Args:
     """lazy GP: the penalty joins every this many discriminator updates, weighted gp_frequency * lambda_gp"""
     reward_type: Optional[Literal["gail", "airl"]] = None
     """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
+    exploration_scale: Literal["imitation", "unit"] = "imitation"
+    """R^E's scale: imitation = z(h) SD_batch(R^I), so that w is exploration's share of the spread; unit = z(h)"""
+    absorbing_states: bool = True
+    """DAC's absorbing state after each termination, in the replay buffer, the expert data and D"""
     exploration_weight: float = 0.1
     """w_0, the initial weight of the exploration signal R^E"""
     min_weight: float = 0.0
@@ -106,10 +110,18 @@ class Args:
     """p*, the normalised progress per window the controller aims for"""
     adapt_window: int = 1000
     """K: the controller compares the newest K transitions with the K before, every K steps"""
+    controller: Literal["gap", "paper"] = "gap"
+    """gap: a stall raises w only while D still tells the policy from the expert [choice]; paper: a stall always does"""
+    gap_threshold: float = 0.5
+    """Gamma*: at D's gap Gamma >= Gamma* the paper's rule applies; below it w is pulled down, fully at Gamma <= 0"""
     reseed_every: int = 10
     """reset the environment with a new seed every this many episodes (paper section III-A)"""
     eval_episodes: int = 100
     """deterministic test episodes at the end (0: skip)"""
+    eval_every: int = 50_000
+    """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
+    eval_every_episodes: int = 20
+    """episodes of each periodic test: the first of the test protocol's seeds"""
     checkpoint_every: int = 50_000
     """save a resumable checkpoint every this many steps (at the next episode end), and on SIGINT/SIGTERM"""
     resume: Optional[str] = None
@@ -119,7 +131,10 @@ class Args:
 def make_env(env_id: str):
     env = make_checked_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
-    return env
+    # the absorbing-state indicator (ALGORITHM.md section 3): one more input, 0 in every real state
+    space = env.observation_space
+    space = gym.spaces.Box(np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype), dtype=space.dtype)
+    return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
 
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -196,13 +211,17 @@ def soft_update(target_params, params, tau: float) -> None:
 
 
 class Discriminator(nn.Module):
-    """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice]."""
+    """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice].
+    The absorbing-state indicator, the last input of s, stays as it is: 0 or 1."""
 
     def __init__(self, expert_obs, expert_actions, hidden_dim: int):
         super().__init__()
         expert_inputs = torch.cat([expert_obs, expert_actions], -1)
-        self.register_buffer("input_mean", expert_inputs.mean(0))
-        self.register_buffer("input_std", expert_inputs.std(0).clamp(min=1e-2))  # [choice] floor for constant dims
+        self.obs_dim = expert_obs.shape[1]
+        mean, std = expert_inputs.mean(0), expert_inputs.std(0).clamp(min=1e-2)  # [choice] floor for constant dims
+        mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0
+        self.register_buffer("input_mean", mean)
+        self.register_buffer("input_std", std)
         self.net = nn.Sequential(
             nn.Linear(expert_inputs.shape[1], hidden_dim), nn.ReLU(),
             nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
@@ -214,6 +233,12 @@ class Discriminator(nn.Module):
 
     def forward(self, inputs):  # standardised (s, a) -> logit
         return self.net(inputs).squeeze(-1)
+
+    def absorbing_state(self):
+        """s_abs and a_abs [choice]: zero in D's standardised inputs (the expert's mean), indicator 1."""
+        obs, action = self.input_mean[: self.obs_dim].clone(), self.input_mean[self.obs_dim :].clone()
+        obs[-1] = 1.0
+        return obs, action
 
 
 class ReplayBuffer:
@@ -255,11 +280,13 @@ def imitation_reward(logits, reward_type: str):
     return F.softplus(logits) if reward_type == "gail" else logits
 
 
-def exploration_reward(log_prob):
-    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice].
-    (Dividing h by |A| first, for a per-dimension estimate, changes nothing after standardising.)"""
+def exploration_reward(log_prob, imitation_rewards=None):
+    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice], and, given the
+    batch's R^I, put on its scale: z(h) SD_batch(R^I) [choice]. (Dividing h by |A| first, for a
+    per-dimension estimate, changes nothing after standardising.)"""
     entropy = -log_prob
-    return (entropy - entropy.mean()) / (entropy.std() + 1e-8)
+    standardized = (entropy - entropy.mean()) / (entropy.std() + 1e-8)
+    return standardized if imitation_rewards is None else standardized * imitation_rewards.std()
 
 
 # Reliability: checkpoints, a clean stop on SIGINT/SIGTERM, and a guard against NaN
@@ -294,7 +321,8 @@ def save_atomic(obj, path: str) -> None:
         raise InputError(f"{path}: cannot write the checkpoint ({error.strerror or error}); the previous one is intact") from None
 
 
-RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "checkpoint_every", "torch_threads", "cuda")
+RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
+                    "torch_threads", "cuda")  # fmt: skip
 RESUME_FLAGS = ", ".join("--" + key.replace("_", "-") for key in RESUME_OVERRIDES)
 
 
@@ -326,6 +354,24 @@ def load_checkpoint(args: Args):
     return Args(**{**checkpoint["args"], **overrides, "resume": args.resume}), checkpoint
 
 
+EVALS_HEADER = ["global_step", "mean_return", "reward_sd", "expert_surpassing_rate", "normalized_return", "exploration_weight"]
+
+
+def read_csv_rows(path: str) -> list[list[str]]:
+    if not os.path.isfile(path):
+        return []
+    with open(path, newline="") as file:
+        return list(csv.reader(file))
+
+
+def rewrite_csv(path: str, rows: list[list]):
+    """Write the rows, then open the file for appending: (file, csv writer)."""
+    with open(path, "w", newline="") as file:
+        csv.writer(file).writerows(rows)
+    file = open(path, "a", newline="")
+    return file, csv.writer(file)
+
+
 def check_finite(step: int, **quantities) -> None:
     """NaN guard: one sync per call; names the first non-finite quantity."""
     if not bool(torch.isfinite(torch.stack([q.detach().sum() for q in quantities.values()])).all()):
@@ -346,32 +392,56 @@ def learning_progress(recent, previous) -> float:
     return float(((recent / scale).mean() - (previous / scale).mean()) / ((pooled / scale).std(correction=0) + 1e-8 / scale))
 
 
-def learning_signal(progress: float, target_progress: float) -> float:
-    """g_t = tanh((p* - g^_t) / p*): > 0 when progress stalls or regresses, < 0 above target."""
-    return math.tanh((target_progress - progress) / target_progress)
+def imitation_gap(expert_logits, policy_logits) -> float:
+    """Gamma = 2 AUC - 1, how surely D tells the policy's (s, a) from the expert's [choice]. AUC is the
+    chance that an expert pair gets a higher logit than a policy pair (ties count half), so Gamma is
+    1 when D always tells them apart, 0 at chance, and does not depend on D's bias."""
+    expert, policy = (torch.as_tensor(x, dtype=torch.float64).reshape(-1) for x in (expert_logits, policy_logits))
+    if not (expert.numel() and policy.numel() and torch.isfinite(torch.cat([expert, policy])).all()):
+        raise ValueError("imitation_gap needs non-empty, finite expert and policy logits")
+    policy = policy.sort().values
+    below_twice = torch.searchsorted(policy, expert, right=False) + torch.searchsorted(policy, expert, right=True)
+    return 2.0 * float(below_twice.sum()) / (2 * expert.numel() * policy.numel()) - 1.0
+
+
+def learning_signal(progress: float, target_progress: float, gap: Optional[float] = None, gap_threshold: float = 0.5) -> float:
+    """g_t = tanh((p* - g^_t) / p*): > 0 when progress stalls or regresses, < 0 above target (the paper).
+    Given D's gap Gamma [choice]: c g_t - (1 - c) with c = clip(Gamma / Gamma*, 0, 1), so that a stall
+    far from the expert (Gamma >= Gamma*) still raises w, while a policy D can hardly tell from the
+    expert lowers it, however flat its progress."""
+    signal = math.tanh((target_progress - progress) / target_progress)
+    if gap is None:
+        return signal
+    confidence = min(max(gap / gap_threshold, 0.0), 1.0)
+    return confidence * signal - (1.0 - confidence)
 
 
 def next_exploration_weight(weight: float, progress: float, *, target_progress: float, adaptation_rate: float,
-                            max_change: float, min_weight: float, max_weight: float) -> float:  # fmt: skip
-    """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max)."""
+                            max_change: float, min_weight: float, max_weight: float, gap: Optional[float] = None,
+                            gap_threshold: float = 0.5) -> float:  # fmt: skip
+    """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max); gap=None is the paper's rule."""
     if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0):
         raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0")
-    change = adaptation_rate * learning_signal(progress, target_progress)
+    if gap is not None and not (math.isfinite(gap) and 0 < gap_threshold < math.inf):
+        raise ValueError("next_exploration_weight needs a finite gap and 0 < gap_threshold < inf")
+    change = adaptation_rate * learning_signal(progress, target_progress, gap, gap_threshold)
     change = max(-max_change, min(max_change, change))
     return float(max(min_weight, min(max_weight, weight + change)))
 
 
 @torch.no_grad()
-def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str):
+def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str, on_imitation_scale: bool, expert_inputs):
     """R^A of the newest K transitions and of the K before, both scored now with the current D, actor
     and w_t [choice], so that their difference measures the policy's change, not D's drift or w's own
-    effect. h is standardised over the 2K pooled, so both windows share one scale."""
+    effect. h is standardised over the 2K pooled, so both windows share one scale. Also D's gap
+    Gamma between the expert's pairs and the newest K."""
     idx = torch.arange(rb.pos - 2 * window, rb.pos) % rb.capacity  # oldest first
     obs, actions = (rb.views[key][idx].to(rb.device) for key in ("obs", "actions"))
-    rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), reward_type)
-    rewards_exploration = exploration_reward(actor(obs)[1])
+    logits = disc(disc.normalize(obs, actions))
+    rewards_imitation = imitation_reward(logits, reward_type)
+    rewards_exploration = exploration_reward(actor(obs)[1], rewards_imitation if on_imitation_scale else None) * (1.0 - obs[:, -1])
     rewards = (1 - weight) * rewards_imitation + weight * rewards_exploration
-    return rewards[window:], rewards[:window]
+    return rewards[window:], rewards[:window], imitation_gap(disc(expert_inputs), logits[window:])
 
 
 def check_args(args: Args) -> None:
@@ -389,6 +459,7 @@ def check_args(args: Args) -> None:
         (args.max_weight_change > 0, "--max-weight-change must be > 0"),
         (args.adapt_window >= 1, "--adapt-window must be >= 1"),
         (0 < args.target_progress < math.inf, "--target-progress must be finite and > 0"),
+        (0 < args.gap_threshold < math.inf, "--gap-threshold must be finite and > 0"),
         (0 <= args.adaptation_rate < math.inf, "--adaptation-rate must be finite and >= 0"),
         (2 * args.adapt_window <= args.buffer_size, "--adapt-window must be at most half of --buffer-size"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
@@ -402,6 +473,8 @@ def check_args(args: Args) -> None:
         (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
         (args.reseed_every >= 1, "--reseed-every must be >= 1"),
         (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
+        (args.eval_every >= 0, "--eval-every must be >= 0"),
+        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
         (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
         (0 < args.tau <= 1, "--tau must be in (0, 1]"),
         (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
@@ -421,7 +494,7 @@ def load_expert_data(args: Args, env) -> dict[str, np.ndarray]:
         elif os.path.normpath(folder) != "experts":
             command += f" --output-dir {folder}"
         raise InputError(f"--expert-path {path}: experts file not found; make it with: {command}")
-    return load_experts(path, env.observation_space.shape[0], env.action_space.shape[0], env_id=args.env_id)
+    return load_experts(path, env.observation_space.shape[0] - 1, env.action_space.shape[0], env_id=args.env_id)  # s without the indicator
 
 
 def main(args: Args) -> None:
@@ -470,11 +543,16 @@ def main(args: Args) -> None:
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
     qf_target.load_state_dict(qf.state_dict())
     qf_target.requires_grad_(False)
-    expert_obs = torch.as_tensor(expert["observations"], device=device)
+    expert_obs = torch.as_tensor(np.pad(expert["observations"], ((0, 0), (0, 1))), device=device)  # indicator 0
     expert_actions = torch.as_tensor(expert["actions"], device=device)
     expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
     expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # the statistics are fixed: standardise once
+    absorbing_obs, absorbing_action = disc.absorbing_state()
+    if args.absorbing_states:  # the expert's terminations lead into s_abs too: one (s_abs, a_abs) pair each
+        absorbing_inputs = disc.normalize(absorbing_obs, absorbing_action).expand(int(expert["terminations"].sum()), -1)
+        expert_inputs_all = torch.cat([expert_inputs_all, absorbing_inputs])
+    absorbing_transition = [x.cpu().numpy() for x in (absorbing_obs, absorbing_action, absorbing_obs)]
     fused = device.type in ("cpu", "cuda")
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
@@ -488,13 +566,13 @@ def main(args: Args) -> None:
     gamma, tau, batch_size, alpha = args.gamma, args.tau, args.batch_size, args.alpha
     policy_frequency, disc_frequency, learning_starts = args.policy_frequency, args.disc_frequency, args.learning_starts
     gradient_penalty, gp_frequency, reward_type = args.gradient_penalty, args.gp_frequency, args.reward_type
-    num_expert = expert_obs.shape[0]
+    num_expert, absorbing_states = expert_inputs_all.shape[0], args.absorbing_states
     exploration_std = args.exploration_noise * actor.action_scale
     target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
     exploration_weight = args.exploration_weight  # w_t, starting at w_0
     adapt_window = args.adapt_window
     q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
-    disc_labels = torch.cat([torch.ones(batch_size), torch.zeros(batch_size)]).to(device)  # expert 1, policy 0
+    on_imitation_scale, eval_every = args.exploration_scale == "imitation", args.eval_every
 
     global_step, episode, reseeds, training_returns = 0, 0, 0, []
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
@@ -525,6 +603,7 @@ def main(args: Args) -> None:
     def save_checkpoint():
         guard(**{f"{key} weights": torch.cat([p.reshape(-1) for p in networks[key].parameters()]) for key in ("actor", "qf", "discriminator")})
         csv_file.flush()
+        evals_file.flush()
         writer.flush()
         save_atomic({
             "format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args),
@@ -537,30 +616,32 @@ def main(args: Args) -> None:
         }, checkpoint_path)  # fmt: skip
 
     def reset_env():
-        """Reseed protocol: every reseed_every episodes the env restarts from seed + #reseeds."""
+        """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
         nonlocal reseeds
         if episode == 0:
             return env.reset(seed=args.seed)[0]
         if episode % args.reseed_every == 0:
             reseeds += 1
-            return env.reset(seed=args.seed + reseeds)[0]
+            return env.reset(seed=evaluate.derived_seeds(args.seed, "reseed", reseeds)[-1])[0]
         return env.reset()[0]
 
-    # episodes.csv: a resumed run keeps the rows up to its checkpoint and appends after them
-    csv_path = os.path.join(run_dir, "episodes.csv")
+    # episodes.csv and evals.csv: a resumed run keeps the rows up to its checkpoint and appends after them
+    csv_path, evals_path = os.path.join(run_dir, "episodes.csv"), os.path.join(run_dir, "evals.csv")
     header = ["episode", "global_step", "return", "length", "exploration_weight"]
     rows = [header]
+    eval_rows = []
     if checkpoint is not None:
-        rows = []
-        if os.path.isfile(csv_path):
-            with open(csv_path, newline="") as file:
-                rows = list(csv.reader(file))[: episode + 1]
+        rows = read_csv_rows(csv_path)[: episode + 1]
         if len(rows) != episode + 1 or rows[0] != header:
             raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
-    with open(csv_path, "w", newline="") as file:
-        csv.writer(file).writerows(rows)
-    csv_file = open(csv_path, "a", newline="")
-    episode_log = csv.writer(csv_file)
+        eval_rows = [row for row in read_csv_rows(evals_path)[1:] if row[:1] and row[0].isdigit() and int(row[0]) <= global_step]
+    csv_file, episode_log = rewrite_csv(csv_path, rows)
+    evals_file, eval_log = rewrite_csv(evals_path, [EVALS_HEADER, *eval_rows])
+
+    def test_policy(obs):
+        """a = tanh(mean(s)) for the test protocol, whose env gives s without the indicator: 0, a real state."""
+        with torch.no_grad():
+            return actor.deterministic(torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)).cpu().numpy()
 
     def done_training():
         return episode >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
@@ -584,7 +665,11 @@ def main(args: Args) -> None:
         global_step += 1
         # s' is the true last observation: we reset by hand, so nothing crosses an episode boundary,
         # and only termination (not truncation) cuts the bootstrap
-        rb.add(obs, action, next_obs, terminated)
+        if terminated and absorbing_states:  # DAC: s -> s_abs, which bootstraps, and s_abs loops on itself
+            rb.add(obs, action, absorbing_transition[0], False)
+            rb.add(*absorbing_transition, False)
+        else:
+            rb.add(obs, action, next_obs, terminated)
         obs = next_obs
 
         if global_step > learning_starts:
@@ -593,7 +678,8 @@ def main(args: Args) -> None:
                 expert_inputs = expert_inputs_all[torch.randint(num_expert, (batch_size,), device=device)]
                 policy_inputs = disc.normalize(*rb.sample(batch_size, keys=("obs", "actions")))
                 disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
-                disc_loss = F.binary_cross_entropy_with_logits(disc_logits, disc_labels)
+                # L_D = mean BCE(D(expert) -> 1) + mean BCE(D(policy) -> 0): the sum of the two means
+                disc_loss = F.softplus(-disc_logits[:batch_size]).mean() + F.softplus(disc_logits[batch_size:]).mean()
                 # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised). Lazily
                 # applied (as StyleGAN2 does its R1), on every gp_frequency-th update with gp_frequency times the weight
                 if gradient_penalty > 0 and global_step % (disc_frequency * gp_frequency) == 0:
@@ -607,6 +693,7 @@ def main(args: Args) -> None:
 
             # 2. a replay batch, and the actor's samples at s and s'
             b_obs, b_actions, b_next_obs, b_terminations = rb.sample(batch_size)
+            real, next_real = 1.0 - b_obs[:, -1], 1.0 - b_next_obs[:, -1:]  # 0 at s_abs, whose one action is a_abs
             actor_step = global_step % policy_frequency == 0
             if actor_step:  # gradients at s only, so the actor's backward pass runs over s alone
                 pi_actions, log_prob = actor(b_obs)
@@ -620,13 +707,14 @@ def main(args: Args) -> None:
                 # 3. R^I from the current D at sample time
                 rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
                 # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s)
-                rewards_exploration = exploration_reward(log_prob.detach())
+                rewards_exploration = exploration_reward(log_prob.detach(), rewards_imitation if on_imitation_scale else None) * real
                 # 5. R^A = (1 - w) R^I + w R^E
                 rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
                 # 6. y = R^A + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
                 smoothing = (torch.randn_like(next_actions) * target_std).clamp(-noise_clip, noise_clip) * action_scale
                 next_actions = (next_actions + smoothing).clamp(action_low, action_high)
-                next_q = qf_target(b_next_obs, next_actions).min(0).values - alpha * next_log_prob
+                next_actions = next_real * next_actions + (1 - next_real) * absorbing_action  # no choice, no entropy at s_abs
+                next_q = qf_target(b_next_obs, next_actions).min(0).values - alpha * next_real.squeeze(-1) * next_log_prob
                 target_q = rewards + gamma * (1.0 - b_terminations) * next_q
 
             # 7. critic loss: sum_j MSE(Q_j(s, a), y)
@@ -639,7 +727,7 @@ def main(args: Args) -> None:
             # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
             if actor_step:
                 qf.requires_grad_(False)
-                actor_loss = (alpha * log_prob - qf(b_obs, pi_actions).min(0).values).mean()
+                actor_loss = ((alpha * log_prob - qf(b_obs, pi_actions).min(0).values) * real).sum() / real.sum().clamp(min=1)
                 actor_optimizer.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 actor_optimizer.step()
@@ -664,15 +752,29 @@ def main(args: Args) -> None:
 
         # adaptive controller: every K steps, once 2K transitions exist after learning_starts
         if global_step - learning_starts >= 2 * adapt_window and (global_step - learning_starts) % adapt_window == 0:
-            recent, previous = score_windows(rb, disc, actor, exploration_weight, adapt_window, reward_type)
+            with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):  # its own noise (section 7)
+                torch.manual_seed(evaluate.derived_seeds(args.seed, "controller", (global_step - learning_starts) // adapt_window)[-1])
+                recent, previous, measured_gap = score_windows(rb, disc, actor, exploration_weight, adapt_window, reward_type,
+                                                      on_imitation_scale, expert_inputs_all)  # fmt: skip
             progress = learning_progress(recent, previous)
+            gap = measured_gap if args.controller == "gap" else None  # the paper's rule ignores it
             exploration_weight = next_exploration_weight(
                 exploration_weight, progress, target_progress=args.target_progress, adaptation_rate=args.adaptation_rate,
                 max_change=args.max_weight_change, min_weight=args.min_weight, max_weight=args.max_weight,
+                gap=gap, gap_threshold=args.gap_threshold,
             )
             writer.add_scalar("adapt/progress", progress, global_step)
-            writer.add_scalar("adapt/signal", learning_signal(progress, args.target_progress), global_step)
+            writer.add_scalar("adapt/signal", learning_signal(progress, args.target_progress, gap, args.gap_threshold), global_step)
+            writer.add_scalar("adapt/gap", measured_gap, global_step)
             writer.add_scalar("adapt/exploration_weight", exploration_weight, global_step)
+
+        if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
+            test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes), expert_mean_return)
+            eval_log.writerow([global_step, *(test[key] for key in EVALS_HEADER[1:-1]), exploration_weight])
+            evals_file.flush()
+            for key in EVALS_HEADER[1:-1]:
+                writer.add_scalar(f"eval/{key}", test[key], global_step)
+            print(f"test at step {global_step}: {evaluate.format_report(test)}", flush=True)
 
         if terminated or truncated:
             episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
@@ -700,6 +802,7 @@ def main(args: Args) -> None:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     csv_file.close()
+    evals_file.close()
     env.close()
     model_path = os.path.join(run_dir, "model.pt")
     save_atomic({
@@ -710,12 +813,10 @@ def main(args: Args) -> None:
 
     # evaluation: the shared test protocol of evaluate.py
     if args.eval_episodes > 0:
-        actor.cpu().eval()
-        policy = lambda o: actor.deterministic(torch.as_tensor(o, dtype=torch.float32)).detach().numpy()  # noqa: E731
-        with torch.no_grad():
-            returns = evaluate.run_test_episodes(policy, args.env_id, args.seed, args.eval_episodes)
+        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes)
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
         report["convergence_episode"] = evaluate.convergence_episode(training_returns)
+        report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick
         write_json_atomic(os.path.join(run_dir, "eval.json"), report)
         writer.add_scalar("eval/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)
         writer.add_scalar("eval/mean_return", report["mean_return"], global_step)

@@ -53,7 +53,7 @@ def learning_has_started(run_glob):
 
 def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
     folder = tiny_experts("Hopper-v5")
-    flags = (*GAIL_RUN, "--adapt-window", 50)
+    flags = (*GAIL_RUN, "--adapt-window", 50, "--eval-every", 200, "--eval-every-episodes", 1)
     run_script(folder, "td3_sac_gail_adaptive.py", *flags, "--exp-name", "straight")
     straight = only_run(folder, "straight")
 
@@ -67,6 +67,8 @@ def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
 
     run_script(folder, "td3_sac_gail_adaptive.py", "--resume", cut)
     assert csv_rows(cut / "episodes.csv") == csv_rows(straight / "episodes.csv")  # no episode duplicated or dropped
+    assert csv_rows(cut / "evals.csv") == csv_rows(straight / "evals.csv")  # nor a periodic test
+    assert [int(row[0]) for row in csv_rows(cut / "evals.csv")[1:]] == [200, 400, 600, 800]
     final_cut, final_straight = (torch.load(d / "checkpoint.pt", weights_only=False) for d in (cut, straight))
     assert final_cut["global_step"] == final_straight["global_step"] == 900
     assert final_cut["episode"] == final_straight["episode"]

@@ -1,0 +1,232 @@
+"""The pieces of ALGORITHM.md's update 2 on constructed inputs: the gap controller, R^E on R^I's scale,
+absorbing states at a termination and at a truncation, and the seed streams."""
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import ROOT, run_script
+from evaluate import derived_seeds
+from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
+from td3_sac_gail_fixed import Discriminator, exploration_reward
+
+DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.5)
+
+
+# the gap controller (section 5)
+
+
+def test_a_stall_far_from_the_expert_raises_w():
+    assert next_exploration_weight(0.1, 0.0, gap=0.9, **DEFAULTS) == pytest.approx(0.11)
+
+
+def test_a_flat_signal_near_the_expert_lowers_w():
+    assert next_exploration_weight(0.1, 0.0, gap=0.05, **DEFAULTS) == pytest.approx(0.09)
+    assert next_exploration_weight(0.1, -1.0, gap=0.0, **DEFAULTS) == pytest.approx(0.09)  # even a regression
+
+
+def test_the_paper_rule_still_raises_w_on_the_same_flat_signal():
+    assert next_exploration_weight(0.1, 0.0, gap=None, **DEFAULTS) == pytest.approx(0.11)
+
+
+def test_the_gap_blends_the_two_rules():
+    paper = math.tanh(1.0)  # a stall
+    assert learning_signal(0.0, 0.1, gap=0.5, gap_threshold=0.5) == pytest.approx(paper)
+    assert learning_signal(0.0, 0.1, gap=0.25, gap_threshold=0.5) == pytest.approx(0.5 * paper - 0.5)
+    assert learning_signal(0.0, 0.1, gap=-0.3, gap_threshold=0.5) == -1.0
+    assert learning_signal(1.0, 0.1, gap=1.0) == pytest.approx(learning_signal(1.0, 0.1))  # fast progress: w falls either way
+
+
+@pytest.mark.parametrize("gap", [-1.0, 0.0, 0.2, 0.5, 1.0])
+@pytest.mark.parametrize("progress", [-3.0, -0.1, 0.0, 0.1, 3.0])
+@pytest.mark.parametrize("weight", [0.0, 0.005, 0.25, 0.5])
+def test_the_bounds_hold_with_a_gap(weight, progress, gap):
+    new = next_exploration_weight(weight, progress, gap=gap, **DEFAULTS)
+    assert abs(new - weight) <= 0.01 + 1e-12 and 0.0 <= new <= 0.5
+
+
+@pytest.mark.parametrize("bad", [dict(gap=math.nan), dict(gap=math.inf), dict(gap=0.5, gap_threshold=0.0)])
+def test_a_gap_it_cannot_use_is_rejected(bad):
+    with pytest.raises(ValueError, match="gap"):
+        next_exploration_weight(0.1, 0.0, **{**DEFAULTS, **bad})
+
+
+def test_imitation_gap_by_hand():
+    assert imitation_gap([3.0, 4.0], [1.0, 2.0]) == 1.0  # always told apart
+    assert imitation_gap([1.0, 2.0], [3.0, 4.0]) == -1.0
+    assert imitation_gap([1.0, 3.0], [2.0]) == 0.0  # AUC 1/2
+    assert imitation_gap([2.0], [2.0, 2.0]) == 0.0  # ties count half
+    assert imitation_gap([2.0, 5.0], [1.0, 3.0, 4.0]) == pytest.approx(2 * (4 / 6) - 1)
+
+
+def test_imitation_gap_ignores_the_bias_and_the_scale_of_the_logits():
+    rng = np.random.default_rng(0)
+    expert, policy = rng.normal(1.0, 1.0, 500), rng.normal(0.0, 1.0, 300)
+    assert imitation_gap(expert * 3 - 7, policy * 3 - 7) == pytest.approx(imitation_gap(expert, policy))
+    # two unit normals one SD apart: AUC = Phi(1 / sqrt 2) = 0.760
+    assert imitation_gap(expert, policy) == pytest.approx(2 * 0.760 - 1, abs=0.06)
+    assert abs(imitation_gap(rng.normal(0, 1, 2000), rng.normal(0, 1, 2000))) < 0.06  # the same behaviour
+
+
+@pytest.mark.parametrize("expert, policy", [([], [1.0]), ([1.0], []), ([np.nan], [1.0])])
+def test_imitation_gap_rejects_empty_or_non_finite_logits(expert, policy):
+    with pytest.raises(ValueError):
+        imitation_gap(np.array(expert), np.array(policy))
+
+
+# R^E (section 3, step 4)
+
+
+def test_exploration_reward_on_the_imitation_scale():
+    log_prob = torch.tensor([-1.0, -2.0, -3.0, -6.0])
+    imitation = torch.tensor([0.1, 0.3, 0.2, 0.6])
+    unit = exploration_reward(log_prob)
+    assert float(unit.mean()) == pytest.approx(0.0, abs=1e-6) and float(unit.std()) == pytest.approx(1.0, rel=1e-5)
+    scaled = exploration_reward(log_prob, imitation)
+    assert torch.allclose(scaled, unit * imitation.std())
+    assert float(scaled.std()) == pytest.approx(float(imitation.std()), rel=1e-5)
+    assert float(scaled[3]) > 0  # h = -log pi is largest where log pi is lowest
+
+
+# absorbing states (section 3)
+
+
+def test_the_absorbing_state_is_zero_in_the_discriminators_inputs():
+    expert_obs = torch.tensor([[1.0, 10.0, 0.0], [3.0, 30.0, 0.0], [5.0, 20.0, 0.0]])  # the last column is the indicator
+    disc = Discriminator(expert_obs, torch.tensor([[0.5], [-0.5], [0.0]]), hidden_dim=4)
+    absorbing_obs, absorbing_action = disc.absorbing_state()
+    assert absorbing_obs.tolist() == [3.0, 20.0, 1.0] and absorbing_action.tolist() == [0.0]
+    assert disc.normalize(absorbing_obs, absorbing_action).tolist() == [0.0, 0.0, 1.0, 0.0]
+    assert disc.normalize(expert_obs, torch.zeros(3, 1))[:, 2].tolist() == [0.0, 0.0, 0.0]  # the indicator is not rescaled
+
+
+def toy_replay_buffer(tmp_path, *flags):
+    """The replay buffer of a run on the toy env, all random actions (no update), read from its checkpoint."""
+    experts = tmp_path / "toy.npz"
+    obs = np.array([[0.0, 1.0], [1.0, 1.0], [2.0, 1.0]], dtype=np.float32)  # one terminating episode of 3 steps
+    np.savez(experts, observations=obs, actions=np.zeros((3, 1), np.float32), next_observations=obs + [1.0, 0.0],
+             terminations=np.array([0, 0, 1]), episode_returns=np.array([1.0]), episode_lengths=np.array([3]), episode_starts=np.array([0]))  # fmt: skip
+    os.environ["PYTHONPATH"] = ROOT
+    run_script(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "tests.toy_env:ToyEnding-v0", "--expert-path", experts,
+               "--total-timesteps", 14, "--learning-starts", 100, "--eval-episodes", 0, "--eval-every", 0, *flags)  # fmt: skip
+    (run,) = (tmp_path / "runs").iterdir()
+    buffer = torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"]
+    return [tuple(buffer[key][i].tolist() for key in ("obs", "actions", "next_obs", "terminations")) for i in range(buffer["size"])]
+
+
+def test_a_termination_leads_into_the_absorbing_state_and_a_truncation_does_not(tmp_path):
+    rows = toy_replay_buffer(tmp_path)
+    # episode 1 terminates at its 3rd step: 3 real transitions, then s_abs's self-loop
+    real = [row for row in rows if row[0][2] == 0.0]
+    absorbing = [row for row in rows if row[0][2] == 1.0]
+    (s_abs, a_abs, next_of_abs, done_of_abs) = absorbing[0]
+    assert next_of_abs == s_abs and done_of_abs == 0.0 and s_abs[2] == 1.0 and a_abs == [0.0]
+    assert rows[2][2] == s_abs and rows[2][3] == 0.0  # s -> s_abs, which bootstraps (not terminated)
+    assert rows[3] == absorbing[0]
+    # episode 2 runs into the 4-step limit: its last transition keeps the true s' and bootstraps
+    episode_two = [row for row in real if row[0][1] == 2.0]
+    assert len(episode_two) == 4
+    assert episode_two[-1][2] == [4.0, 2.0, 0.0] and episode_two[-1][3] == 0.0
+    # 14 env steps: episodes of 3, 4, 3, 4 steps; each termination adds one absorbing transition
+    assert len(real) == 14 and len(absorbing) == 2
+    assert all(row[3] == 0.0 for row in rows)
+
+
+def test_without_absorbing_states_a_termination_cuts_the_bootstrap(tmp_path):
+    rows = toy_replay_buffer(tmp_path, "--no-absorbing-states")
+    assert len(rows) == 14 and all(row[0][2] == 0.0 and row[2][2] == 0.0 for row in rows)
+    assert rows[2][3] == 1.0 and rows[2][2] == [3.0, 1.0, 0.0]  # the true s', terminated
+    assert [row[3] for row in rows].count(1.0) == 2
+
+
+# seed streams (section 7)
+
+
+def test_neighbouring_seeds_share_no_test_start_and_no_reseed():
+    for stream in ("test", "reseed"):
+        first, second, third = (set(derived_seeds(seed, stream, 100)) for seed in (1, 2, 3))
+        assert not (first & second) and not (second & third) and not (first & third)
+    assert not set(derived_seeds(1, "test", 100)) & set(derived_seeds(1, "reseed", 100))
+
+
+def test_a_short_test_is_the_first_episodes_of_the_long_one():
+    assert derived_seeds(1, "test", 20) == derived_seeds(1, "test", 100)[:20]
+
+
+# the periodic test, the shared randomness of fixed and adaptive, and the expert yardstick, on real runs
+
+LL = "LunarLanderContinuous-v3"
+RUN = ("--env-id", LL, "--total-timesteps", 600, "--learning-starts", 200, "--batch-size", 32, "--eval-episodes", 2, "--torch-threads", 1)
+
+
+def rows_of(path):
+    with open(path) as file:
+        return list(csv.reader(file))
+
+
+def only_run(folder, exp_name):
+    (run_dir,) = (folder / "runs").glob(f"*__{exp_name}__*")
+    return run_dir
+
+
+def test_periodic_tests_are_logged_and_leave_training_untouched(tiny_experts):
+    folder = tiny_experts(LL)
+    run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--eval-every", 0, "--exp-name", "no_tests")
+    run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--eval-every", 200, "--eval-every-episodes", 2, "--exp-name", "tests")
+    untested, tested = only_run(folder, "no_tests"), only_run(folder, "tests")
+    assert rows_of(untested / "episodes.csv") == rows_of(tested / "episodes.csv")
+    assert rows_of(untested / "evals.csv") == [["global_step", "mean_return", "reward_sd", "expert_surpassing_rate",
+                                                 "normalized_return", "exploration_weight"]]  # fmt: skip
+    header, *evals = rows_of(tested / "evals.csv")
+    assert [int(row[0]) for row in evals] == [200, 400, 600]
+    report = json.loads((tested / "eval.json").read_text())
+    for row in evals:
+        values = dict(zip(header, map(float, row)))
+        assert 0 <= values["expert_surpassing_rate"] <= 100 and values["reward_sd"] >= 0
+        assert values["normalized_return"] == pytest.approx(values["mean_return"] / report["expert_mean_return"])
+    # the last periodic test and the final test see the same two seeds with the same actor
+    assert float(evals[-1][1]) == pytest.approx(report["mean_return"])
+    from test_gail_scripts import scalars
+
+    assert len(scalars(tested)["eval/normalized_return"]) == 3
+
+
+def test_fixed_and_adaptive_share_their_randomness_until_w_differs(tiny_experts):
+    folder = tiny_experts(LL)
+    run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--exp-name", "fixed")
+    run_script(folder, "td3_sac_gail_adaptive.py", *RUN, "--adapt-window", 100, "--adaptation-rate", 0, "--exp-name", "still")
+    run_script(folder, "td3_sac_gail_adaptive.py", *RUN, "--adapt-window", 100, "--exp-name", "moving")
+    fixed, still, moving = (rows_of(only_run(folder, name) / "episodes.csv") for name in ("fixed", "still", "moving"))
+    assert still == fixed  # the controller's scoring drew its noise from its own generator
+    assert moving != fixed
+
+
+def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts, tmp_path):
+    import shutil
+
+    import evaluate
+
+    folder = tmp_path / "run"
+    shutil.copytree(tiny_experts(LL), folder, ignore=shutil.ignore_patterns("runs"))
+    expert_mean = float(np.load(folder / "experts" / f"{LL}.npz")["episode_returns"].mean())
+    (folder / "experts" / LL).mkdir(exist_ok=True)
+    yardstick = {"expert_mean_return": expert_mean, "returns": [expert_mean + 1.0, expert_mean - 3.0], "seed": 7}
+    (folder / "experts" / LL / "eval.json").write_text(json.dumps(yardstick))
+    run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--eval-every", 0)
+    report = json.loads(next((folder / "runs").glob("*/eval.json")).read_text())
+    assert report["expert_policy"]["expert_surpassing_rate"] == 50.0 and report["expert_policy"]["seed"] == 7
+    assert report["expert_policy"]["mean_return"] == pytest.approx(expert_mean - 1.0)
+
+    written, _ = evaluate.report(evaluate.ReportArgs(runs=str(folder / "runs"), out=str(tmp_path / "report")))
+    table = (tmp_path / "report" / "summary.md").read_text()
+    assert "| expert policy | 1 |" in table and "50.0 ± 0.0" in table
+    assert "test_return.png" not in written and "exploration_weight.png" in written
+
+    # measured against another R_e, the yardstick is not this run's
+    assert evaluate.expert_policy_report(str(folder / "experts" / f"{LL}.npz"), expert_mean + 5.0) is None
+    assert evaluate.expert_policy_report(str(tmp_path / "elsewhere.npz"), expert_mean) is None
