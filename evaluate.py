@@ -1,6 +1,6 @@
 """Shared evaluation for every script: the metrics, the expert-data contract and the test protocol.
 
-ALGORITHM.md section 6. The training scripts import from here; nothing here imports them.
+docs/algorithm.md §7. The training scripts import from here; nothing here imports them.
 
     python evaluate.py --checkpoint runs/<run>/model.pt --experts experts/Hopper-v5.json [--episodes 100]
 
@@ -26,7 +26,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 # ---------------------------------------------------------------------------------------------------
-# Metrics (section 6). Pure functions of plain sequences.
+# Metrics (docs/algorithm.md §7). Pure functions of plain sequences.
 # ---------------------------------------------------------------------------------------------------
 
 
@@ -121,7 +121,7 @@ def make_checked_env(env_id: str, **kwargs):
 
 
 # ---------------------------------------------------------------------------------------------------
-# Expert data (section 1): experts/<env-id>.npz with a .json sidecar.
+# Expert data (docs/algorithm.md §1): experts/<env-id>.npz with a .json sidecar.
 # ---------------------------------------------------------------------------------------------------
 
 EXPERT_KEYS = (
@@ -281,7 +281,7 @@ SEED_STREAMS = ("reseed", "test", "controller")  # [choice] one SeedSequence chi
 
 def derived_seeds(seed: int, stream: str, count: int) -> list[int]:
     """The first `count` seeds of one stream of `SeedSequence(seed)`: the env reseeds, the test episodes
-    or the controller's scoring noise (section 7). Runs with different seeds share none of them, and a
+    or the controller's scoring noise (docs/algorithm.md §8). Runs with different seeds share none of them, and a
     stream's first n seeds are the same whatever the count, so a 20-episode test is the 100's first 20."""
     child = np.random.SeedSequence(seed).spawn(len(SEED_STREAMS))[SEED_STREAMS.index(stream)]
     return [int(value) for value in child.generate_state(count)]

@@ -1,4 +1,4 @@
-"""Expert demonstrations for GAIL (ALGORITHM.md section 1, paper section III-B).
+"""Expert demonstrations for GAIL (docs/algorithm.md §1, paper section III-B).
 
 Train `num_seeds` TD3-SAC hybrid agents on the environment reward, roll each out deterministically
 (a = tanh(mean)), keep the top-k episodes across all seeds, and save them as experts/<env-id>.npz
@@ -251,7 +251,7 @@ def seed_everything(seed: int):
 
 
 # ---------------------------------------------------------------------------------------------------
-# Training one seed: the TD3-SAC hybrid of ALGORITHM.md section 3 with r = the environment reward.
+# Training one seed: the TD3-SAC hybrid of docs/algorithm.md §3 with r = the environment reward.
 # ---------------------------------------------------------------------------------------------------
 
 

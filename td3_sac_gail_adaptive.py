@@ -1,4 +1,4 @@
-"""TD3-SAC-GAIL with adaptive reward weighting (ALGORITHM.md sections 2-5).
+"""TD3-SAC-GAIL with adaptive reward weighting (docs/algorithm.md §2-§6).
 
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
 exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w_t) R^I + w_t R^E.
@@ -131,7 +131,7 @@ class Args:
 def make_env(env_id: str):
     env = make_checked_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
-    # the absorbing-state indicator (ALGORITHM.md section 3): one more input, 0 in every real state
+    # the absorbing-state indicator (docs/algorithm.md §4): one more input, 0 in every real state
     space = env.observation_space
     space = gym.spaces.Box(np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype), dtype=space.dtype)
     return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
@@ -379,7 +379,7 @@ def check_finite(step: int, **quantities) -> None:
         raise NonFiniteError(f"{name} is not finite at step {step}")
 
 
-# The adaptive controller (ALGORITHM.md section 5)
+# The adaptive controller (docs/algorithm.md §6)
 
 
 def learning_progress(recent, previous) -> float:
@@ -537,7 +537,7 @@ def main(args: Args) -> None:
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
 
-    # 2. networks
+    # networks (§2)
     actor = Actor(env, args.hidden_dim).to(device)
     qf = TwinCritic(env, args.hidden_dim).to(device)
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
@@ -752,7 +752,7 @@ def main(args: Args) -> None:
 
         # adaptive controller: every K steps, once 2K transitions exist after learning_starts
         if global_step - learning_starts >= 2 * adapt_window and (global_step - learning_starts) % adapt_window == 0:
-            with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):  # its own noise (section 7)
+            with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):  # its own noise (§8)
                 torch.manual_seed(evaluate.derived_seeds(args.seed, "controller", (global_step - learning_starts) // adapt_window)[-1])
                 recent, previous, measured_gap = score_windows(rb, disc, actor, exploration_weight, adapt_window, reward_type,
                                                       on_imitation_scale, expert_inputs_all)  # fmt: skip

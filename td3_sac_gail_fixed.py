@@ -1,4 +1,4 @@
-"""TD3-SAC-GAIL with a fixed exploration weight (ALGORITHM.md sections 2-4).
+"""TD3-SAC-GAIL with a fixed exploration weight (docs/algorithm.md §2-§5).
 
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
 exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
@@ -116,7 +116,7 @@ class Args:
 def make_env(env_id: str):
     env = make_checked_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
-    # the absorbing-state indicator (ALGORITHM.md section 3): one more input, 0 in every real state
+    # the absorbing-state indicator (docs/algorithm.md §4): one more input, 0 in every real state
     space = env.observation_space
     space = gym.spaces.Box(np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype), dtype=space.dtype)
     return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
@@ -449,7 +449,7 @@ def main(args: Args) -> None:
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
 
-    # 2. networks
+    # networks (§2)
     actor = Actor(env, args.hidden_dim).to(device)
     qf = TwinCritic(env, args.hidden_dim).to(device)
     qf_target = TwinCritic(env, args.hidden_dim).to(device)

@@ -1,4 +1,4 @@
-"""The adaptive controller on constructed inputs (ALGORITHM.md section 5)."""
+"""The adaptive controller on constructed inputs (docs/algorithm.md §6)."""
 
 import math
 

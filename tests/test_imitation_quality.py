@@ -1,4 +1,4 @@
-"""The pieces of ALGORITHM.md's update 2 on constructed inputs: the gap controller, R^E on R^I's scale,
+"""The imitation-quality pieces of docs/algorithm.md on constructed inputs: the gap controller, R^E on R^I's scale,
 absorbing states at a termination and at a truncation, and the seed streams."""
 
 import csv
@@ -18,7 +18,7 @@ from td3_sac_gail_fixed import Discriminator, exploration_reward
 DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.5)
 
 
-# the gap controller (section 5)
+# the gap controller (§6)
 
 
 def test_a_stall_far_from_the_expert_raises_w():
@@ -79,7 +79,7 @@ def test_imitation_gap_rejects_empty_or_non_finite_logits(expert, policy):
         imitation_gap(np.array(expert), np.array(policy))
 
 
-# R^E (section 3, step 4)
+# R^E (§3, step 4)
 
 
 def test_exploration_reward_on_the_imitation_scale():
@@ -93,7 +93,7 @@ def test_exploration_reward_on_the_imitation_scale():
     assert float(scaled[3]) > 0  # h = -log pi is largest where log pi is lowest
 
 
-# absorbing states (section 3)
+# absorbing states (§4)
 
 
 def test_the_absorbing_state_is_zero_in_the_discriminators_inputs():
@@ -144,7 +144,7 @@ def test_without_absorbing_states_a_termination_cuts_the_bootstrap(tmp_path):
     assert [row[3] for row in rows].count(1.0) == 2
 
 
-# seed streams (section 7)
+# seed streams (§8)
 
 
 def test_neighbouring_seeds_share_no_test_start_and_no_reseed():

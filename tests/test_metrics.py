@@ -1,4 +1,4 @@
-"""evaluate.py's metrics on hand-computed sequences (ALGORITHM.md section 6)."""
+"""evaluate.py's metrics on hand-computed sequences (docs/algorithm.md §7)."""
 
 import math
 
