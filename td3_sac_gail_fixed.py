@@ -2,8 +2,7 @@
 
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
 exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
-Here w is a constant.
-`diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
+Here w is a constant. `diff td3_sac.py td3_sac_gail_fixed.py` shows what GAIL adds to the RL learner.
 
     python td3_sac_gail_fixed.py --env-id Hopper-v5
     python td3_sac_gail_fixed.py --env-id Hopper-v5 --alpha 0 --exploration-weight 0          # TD3-GAIL
@@ -12,14 +11,10 @@ Here w is a constant.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
-import random
-import signal
-import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Literal, Optional
 
 import gymnasium as gym
@@ -28,33 +23,44 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 import evaluate
-from evaluate import InputError, fail, load_experts, make_checked_env, write_json_atomic
+from common import experiment
+from common.envs import derived_seeds, make_checked_env
+from common.expert_data import default_expert_path, load_experts_for
+from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
+from common.files import InputError, save_torch, write_json_atomic
 
-CHECKPOINT_FORMAT = 2  # 2: the absorbing-state indicator input, evals.csv
 SCRIPT = os.path.basename(__file__)
+CHECKPOINT_FORMAT = 2  # 2: SeedSequence reseeds; the absorbing-state indicator input and evals.csv of the GAIL scripts
 
 
 @dataclass
 class Args:
+    # the run
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
     env_id: str = "Hopper-v5"
     """the id of the environment"""
     seed: int = 1
     """seed of the experiment"""
-    torch_threads: int = 0
-    """torch threads (0: torch's own; sweeps use 1 per worker)"""
-    cuda: bool = True
-    """use a GPU when one is present"""
     expert_path: Optional[str] = None
-    """the experts .npz (default: experts/<env-id>.npz)"""
+    """the experts .npz (default: experts/<env-id>.npz here, else beside this script)"""
     total_timesteps: int = 1_000_000
     """total environment steps"""
     total_episodes: int = 0
     """stop after this many episodes instead (0: unused; the paper trains 2000)"""
+    eval_episodes: int = 100
+    """deterministic test episodes at the end (0: skip)"""
+    eval_every: int = 50_000
+    """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
+    eval_every_episodes: int = 20
+    """episodes of each periodic test: the first of the test protocol's seeds"""
+    torch_threads: int = 0
+    """torch threads (0: torch's own; sweeps use 1 per worker)"""
+    cuda: bool = True
+    """use a GPU when one is present"""
+    # the method
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
     gamma: float = 0.99
@@ -97,16 +103,11 @@ class Args:
     """R^E's scale: imitation = z(h) SD_batch(R^I), so that w is exploration's share of the spread; unit = z(h)"""
     absorbing_states: bool = True
     """DAC's absorbing state after each termination, in the replay buffer, the expert data and D"""
-    exploration_weight: float = 0.1
-    """w, the constant weight of the exploration signal R^E"""
     reseed_every: int = 10
     """reset the environment with a new seed every this many episodes (paper section III-A)"""
-    eval_episodes: int = 100
-    """deterministic test episodes at the end (0: skip)"""
-    eval_every: int = 50_000
-    """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
-    eval_every_episodes: int = 20
-    """episodes of each periodic test: the first of the test protocol's seeds"""
+    exploration_weight: float = 0.1
+    """w, the constant weight of the exploration signal R^E"""
+    # reliability
     checkpoint_every: int = 50_000
     """save a resumable checkpoint every this many steps (at the next episode end), and on SIGINT/SIGTERM"""
     resume: Optional[str] = None
@@ -116,11 +117,13 @@ class Args:
 def make_env(env_id: str):
     env = make_checked_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
-    # the absorbing-state indicator (docs/algorithm.md §4): one more input, 0 in every real state
+    # the absorbing-state indicator (§4): one more input, 0 in every real state
     space = env.observation_space
     space = gym.spaces.Box(np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype), dtype=space.dtype)
     return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
 
+
+# Networks (§2)
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -255,9 +258,14 @@ class ReplayBuffer:
         return {"size": n, "pos": self.pos, **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
 
     def load_state_dict(self, state):
-        self.size, self.pos = state["size"], state["pos"]
+        if state["size"] > self.capacity:
+            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, more than --buffer-size {self.capacity}")
+        self.size, self.pos = state["size"], state["pos"] % self.capacity
         for key in self.KEYS:
             getattr(self, key)[: self.size] = state[key].numpy()
+
+
+# Rewards (§3, steps 3-5)
 
 
 def imitation_reward(logits, reward_type: str):
@@ -274,182 +282,48 @@ def exploration_reward(log_prob, imitation_rewards=None):
     return standardized if imitation_rewards is None else standardized * imitation_rewards.std()
 
 
-# Reliability: checkpoints, a clean stop on SIGINT/SIGTERM, and a guard against NaN
+def gradient_penalty_of(disc, expert_inputs, policy_inputs):
+    """[choice] DAC's (||grad_x D(x)|| - 1)^2 on x between expert and policy pairs (standardised)."""
+    mix = torch.rand(expert_inputs.shape[0], 1, device=expert_inputs.device)
+    interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
+    grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
+    return (grad.norm(dim=1) - 1).pow(2).mean()
 
 
-class Interrupted(Exception):
-    pass
+# The update (§3): step 1 here, steps 2-8 in the loop
 
 
-class NonFiniteError(Exception):
-    pass
-
-
-STOP_REQUESTED = False
-
-
-def request_stop(signum, frame):
-    global STOP_REQUESTED
-    STOP_REQUESTED = True
-    print("stopping: a checkpoint is saved at the end of this episode", flush=True)
-
-
-def save_atomic(obj, path: str) -> None:
-    """Write, then rename: a crash or a full disk mid-write leaves the previous file intact."""
-    tmp_path = f"{path}.tmp"
-    try:
-        torch.save(obj, tmp_path)
-        os.replace(tmp_path, path)
-    except OSError as error:
-        if os.path.exists(tmp_path):
-            os.remove(tmp_path)
-        raise InputError(f"{path}: cannot write the checkpoint ({error.strerror or error}); the previous one is intact") from None
-
-
-RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
-                    "torch_threads", "cuda")  # fmt: skip
-RESUME_FLAGS = ", ".join("--" + key.replace("_", "-") for key in RESUME_OVERRIDES)
-
-
-def load_checkpoint(args: Args):
-    """The checkpoint in --resume's folder and the run's own settings. Refuses another script's,
-    another env's or another format's checkpoint."""
-    path = os.path.join(args.resume, "checkpoint.pt")
-    if not os.path.isfile(path):
-        raise InputError(f"--resume {args.resume}: not a run folder (it holds no checkpoint.pt)")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:
-        raise InputError(f"--resume {path}: cannot read the checkpoint ({type(error).__name__})") from None
-    if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
-        found = checkpoint.get("format") if isinstance(checkpoint, dict) else None
-        raise InputError(f"--resume {path}: checkpoint format {found} is not this script's format {CHECKPOINT_FORMAT}")
-    if checkpoint.get("script") != SCRIPT:
-        raise InputError(f"--resume {path}: the checkpoint was made by {checkpoint.get('script')}, not {SCRIPT}")
-    run_env = checkpoint["args"]["env_id"]
-    if args.env_id not in (Args.env_id, run_env):
-        raise InputError(f"--env-id {args.env_id}: the run in {args.resume} is on {run_env}")
-    # flags given with --resume: the schedule may change, the learning settings may not
-    given = {f.name: getattr(args, f.name) for f in fields(Args) if getattr(args, f.name) != f.default and f.name != "resume"}
-    changed = sorted(key for key, value in given.items() if key not in RESUME_OVERRIDES and value != checkpoint["args"].get(key))
-    if changed:
-        flags = ", ".join("--" + key.replace("_", "-") for key in changed)
-        raise InputError(f"--resume {args.resume}: a resumed run keeps its own settings; drop {flags} (only {RESUME_FLAGS} may change)")
-    overrides = {key: value for key, value in given.items() if key in RESUME_OVERRIDES}
-    return Args(**{**checkpoint["args"], **overrides, "resume": args.resume}), checkpoint
-
-
-EVALS_HEADER = ["global_step", "mean_return", "reward_sd", "expert_surpassing_rate", "normalized_return", "exploration_weight"]
-
-
-def read_csv_rows(path: str) -> list[list[str]]:
-    if not os.path.isfile(path):
-        return []
-    with open(path, newline="") as file:
-        return list(csv.reader(file))
-
-
-def rewrite_csv(path: str, rows: list[list]):
-    """Write the rows, then open the file for appending: (file, csv writer)."""
-    with open(path, "w", newline="") as file:
-        csv.writer(file).writerows(rows)
-    file = open(path, "a", newline="")
-    return file, csv.writer(file)
-
-
-def check_finite(step: int, **quantities) -> None:
-    """NaN guard: one sync per call; names the first non-finite quantity."""
-    if not bool(torch.isfinite(torch.stack([q.detach().sum() for q in quantities.values()])).all()):
-        name = next(name for name, q in quantities.items() if not bool(torch.isfinite(q).all()))
-        raise NonFiniteError(f"{name} is not finite at step {step}")
-
-
-def check_args(args: Args) -> None:
-    """One-line errors for invalid settings, before anything is built."""
-    checks = [
-        (0 <= args.alpha < math.inf, "--alpha must be finite and >= 0"),
-        (args.seed >= 0, "--seed must be >= 0"),
-        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr, args.disc_lr)), "--policy-lr, --q-lr and --disc-lr must be finite and > 0"),
-        (args.hidden_dim >= 1 and args.disc_hidden_dim >= 1, "--hidden-dim and --disc-hidden-dim must be >= 1"),
-        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
-         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),  # fmt: skip
-        (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
-        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
-        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
-        (args.batch_size >= 2, "--batch-size must be >= 2"),
-        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
-        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
-        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
-        (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
-        (0 <= args.gradient_penalty < math.inf, "--gradient-penalty must be finite and >= 0"),
-        (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
-        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
-        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
-        (args.eval_every >= 0, "--eval-every must be >= 0"),
-        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
-        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
-        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
-        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
-    ]
-    for ok, message in checks:
-        if not ok:
-            raise InputError(message)
-
-
-def load_expert_data(args: Args, env) -> dict[str, np.ndarray]:
-    path = args.expert_path
-    if not os.path.exists(path):
-        folder = os.path.dirname(path) or "."
-        command = f"python generate_experts.py --env-id {args.env_id}"
-        if os.path.basename(path) != f"{args.env_id}.npz":
-            command += f" --output-dir {folder}, then rename {folder}/{args.env_id}.npz to {path}"
-        elif os.path.normpath(folder) != "experts":
-            command += f" --output-dir {folder}"
-        raise InputError(f"--expert-path {path}: experts file not found; make it with: {command}")
-    return load_experts(path, env.observation_space.shape[0] - 1, env.action_space.shape[0], env_id=args.env_id)  # s without the indicator
+def update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_weight: float):
+    """Step 1: L_D = mean BCE(D(expert) -> 1) + mean BCE(D(policy) -> 0) + gp_weight GP, the sum of the
+    two means; one Adam step. Returns the loss and the 2B logits (expert first)."""
+    logits = disc(torch.cat([expert_inputs, policy_inputs]))
+    half = expert_inputs.shape[0]
+    loss = F.softplus(-logits[:half]).mean() + F.softplus(logits[half:]).mean()
+    if gp_weight > 0:
+        loss = loss + gp_weight * gradient_penalty_of(disc, expert_inputs, policy_inputs)
+    disc_optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    disc_optimizer.step()
+    return loss, logits
 
 
 def main(args: Args) -> None:
-    checkpoint = None
-    if args.resume:
-        args, checkpoint = load_checkpoint(args)
+    args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
     if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
         args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
-    if args.expert_path is None:
-        args.expert_path = os.path.join("experts", f"{args.env_id}.npz")
+    args.expert_path = args.expert_path or default_expert_path(args.env_id)
     check_args(args)
     env = make_env(args.env_id)
-    expert = load_expert_data(args, env)
-
-    if checkpoint is None:
-        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        run_dir = os.path.join("runs", run_name)
-        os.makedirs(run_dir, exist_ok=True)
-    else:
-        run_dir = args.resume.rstrip("/")
-        run_name = os.path.basename(run_dir)
-    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))  # a resumed run's schedule may have changed
-    checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
-    # a resumed run drops the events logged after its checkpoint, so nothing is duplicated
-    writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)
-    if checkpoint is None:
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
-
-    # seeding: python, numpy, torch, the env and its action space
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.use_deterministic_algorithms(True)
-    torch.set_flush_denormal(True)  # denormal floats cost ~100x on x86 CPUs; tiny gradients and Adam moments underflow into them
-    if args.torch_threads > 0:
-        torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    env.action_space.seed(args.seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim)  # s without the indicator
+    run_dir, run_name, writer = experiment.open_run(args, checkpoint)
+    checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
+    device = experiment.seed_and_pick_device(args.seed, args.torch_threads, args.cuda)
+    env.action_space.seed(args.seed)
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
 
-    # networks (§2)
+    # networks (§2), and the expert's standardised (s, a), with s_abs after each terminated episode (§4)
     actor = Actor(env, args.hidden_dim).to(device)
     qf = TwinCritic(env, args.hidden_dim).to(device)
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
@@ -461,7 +335,7 @@ def main(args: Args) -> None:
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
     expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # the statistics are fixed: standardise once
     absorbing_obs, absorbing_action = disc.absorbing_state()
-    if args.absorbing_states:  # the expert's terminations lead into s_abs too: one (s_abs, a_abs) pair each
+    if args.absorbing_states:
         absorbing_inputs = disc.normalize(absorbing_obs, absorbing_action).expand(int(expert["terminations"].sum()), -1)
         expert_inputs_all = torch.cat([expert_inputs_all, absorbing_inputs])
     absorbing_transition = [x.cpu().numpy() for x in (absorbing_obs, absorbing_action, absorbing_obs)]
@@ -485,85 +359,52 @@ def main(args: Args) -> None:
     q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
     on_imitation_scale, eval_every = args.exploration_scale == "imitation", args.eval_every
 
-    global_step, episode, reseeds, training_returns = 0, 0, 0, []
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
                 "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer, "disc_optimizer": disc_optimizer}  # fmt: skip
+    state = {"global_step": 0, "episode": 0, "reseeds": 0, "training_returns": [], "exploration_weight": exploration_weight}
     if checkpoint is not None:
         for key, module in networks.items():
             module.load_state_dict(checkpoint[key])
         rb.load_state_dict(checkpoint["replay_buffer"])
-        global_step, episode, reseeds = checkpoint["global_step"], checkpoint["episode"], checkpoint["reseeds"]
-        training_returns, exploration_weight = checkpoint["training_returns"], checkpoint["exploration_weight"]
-        rng = checkpoint["rng"]
-        random.setstate(rng["python"])
-        np.random.set_state(rng["numpy"])
-        torch.set_rng_state(rng["torch"])
-        env.reset(seed=args.seed)  # builds the env's generators, then they are restored
-        env.unwrapped.np_random.bit_generator.state = rng["env"]
-        env.action_space.np_random.bit_generator.state = rng["action_space"]
-
-    def guard(**quantities):
-        """check_finite, naming the last good checkpoint when it fails."""
-        try:
-            check_finite(global_step, **quantities)
-        except NonFiniteError as error:
-            saved = os.path.exists(checkpoint_path)
-            where = f"the last good checkpoint is {checkpoint_path} (step {last_checkpoint_step})" if saved else "no checkpoint was saved yet"
-            raise NonFiniteError(f"{error}; {where}") from None
-
-    def save_checkpoint():
-        guard(**{f"{key} weights": torch.cat([p.reshape(-1) for p in networks[key].parameters()]) for key in ("actor", "qf", "discriminator")})
-        csv_file.flush()
-        evals_file.flush()
-        writer.flush()
-        save_atomic({
-            "format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args),
-            **{key: module.state_dict() for key, module in networks.items()},
-            "replay_buffer": rb.state_dict(), "global_step": global_step, "episode": episode, "reseeds": reseeds,
-            "training_returns": training_returns, "exploration_weight": exploration_weight,
-            "rng": {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-                    "env": env.unwrapped.np_random.bit_generator.state,
-                    "action_space": env.action_space.np_random.bit_generator.state},
-        }, checkpoint_path)  # fmt: skip
-
-    def reset_env():
-        """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
-        nonlocal reseeds
-        if episode == 0:
-            return env.reset(seed=args.seed)[0]
-        if episode % args.reseed_every == 0:
-            reseeds += 1
-            return env.reset(seed=evaluate.derived_seeds(args.seed, "reseed", reseeds)[-1])[0]
-        return env.reset()[0]
-
-    # episodes.csv and evals.csv: a resumed run keeps the rows up to its checkpoint and appends after them
-    csv_path, evals_path = os.path.join(run_dir, "episodes.csv"), os.path.join(run_dir, "evals.csv")
-    header = ["episode", "global_step", "return", "length", "exploration_weight"]
-    rows = [header]
-    eval_rows = []
-    if checkpoint is not None:
-        rows = read_csv_rows(csv_path)[: episode + 1]
-        if len(rows) != episode + 1 or rows[0] != header:
-            raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
-        eval_rows = [row for row in read_csv_rows(evals_path)[1:] if row[:1] and row[0].isdigit() and int(row[0]) <= global_step]
-    csv_file, episode_log = rewrite_csv(csv_path, rows)
-    evals_file, eval_log = rewrite_csv(evals_path, [EVALS_HEADER, *eval_rows])
+        state = {key: checkpoint[key] for key in state}
+        experiment.restore_rng_state(checkpoint["rng"], env, args.seed)
+    global_step, exploration_weight, training_returns = state["global_step"], state["exploration_weight"], state["training_returns"]
+    logs = RunLogs(run_dir, ["episode", "global_step", "return", "length", "exploration_weight"], checkpoint)
+    guard = NaNGuard(device, checkpoint_path)
+    zero = torch.zeros((), device=device)
+    actor_loss, disc_loss, disc_logits = zero, zero, torch.zeros(2 * batch_size, device=device)
 
     def test_policy(obs):
         """a = tanh(mean(s)) for the test protocol, whose env gives s without the indicator: 0, a real state."""
         with torch.no_grad():
             return actor.deterministic(torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)).cpu().numpy()
 
-    def done_training():
-        return episode >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
+    def save_checkpoint():
+        guard.check(global_step, **{f"{key} weights": torch.cat([p.reshape(-1) for p in networks[key].parameters()]) for key in ("actor", "qf", "discriminator")})
+        logs.flush()
+        writer.flush()
+        save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
+                    "replay_buffer": rb.state_dict(), **state, "global_step": global_step, "exploration_weight": exploration_weight,
+                    "rng": experiment.rng_state(env)}, checkpoint_path)  # fmt: skip
+        guard.last_good_step = global_step
 
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-    actor_loss, disc_loss, disc_logits = torch.zeros(()), torch.zeros(()), torch.zeros(2 * batch_size)
-    last_checkpoint_step = global_step
+    def reset_env():
+        """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
+        if state["episode"] == 0:
+            return env.reset(seed=args.seed)[0]
+        if state["episode"] % args.reseed_every == 0:
+            state["reseeds"] += 1
+            return env.reset(seed=derived_seeds(args.seed, "reseed", state["reseeds"])[-1])[0]
+        return env.reset()[0]
+
+    def done_training():
+        return state["episode"] >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
+
+    experiment.catch_stop_signals()
+    last_checkpoint_step = guard.last_good_step = global_step
+    console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step)
+    log_step, log_time = global_step, time.time()
     obs = reset_env()
-    last_print = log_time = time.time()
-    print_step = log_step = global_step
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         if global_step < learning_starts:
@@ -574,33 +415,22 @@ def main(args: Args) -> None:
                 action = (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
         next_obs, _, terminated, truncated, info = env.step(action)
         global_step += 1
-        # s' is the true last observation: we reset by hand, so nothing crosses an episode boundary,
-        # and only termination (not truncation) cuts the bootstrap
-        if terminated and absorbing_states:  # DAC: s -> s_abs, which bootstraps, and s_abs loops on itself
+        # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
+        # a termination leads into s_abs (§4), or, without absorbing states, cuts the bootstrap
+        if terminated and absorbing_states:
             rb.add(obs, action, absorbing_transition[0], False)
-            rb.add(*absorbing_transition, False)
+            rb.add(*absorbing_transition, False)  # s_abs loops on itself
         else:
             rb.add(obs, action, next_obs, terminated)
         obs = next_obs
 
         if global_step > learning_starts:
-            # 1. discriminator: BCE(D(expert) -> 1, D(policy) -> 0) + lambda_gp * GP on interpolates
+            # 1. discriminator, on B expert and B replay pairs; the GP lazily (as StyleGAN2's R1) when gp_frequency > 1
             if global_step % disc_frequency == 0:
                 expert_inputs = expert_inputs_all[torch.randint(num_expert, (batch_size,), device=device)]
                 policy_inputs = disc.normalize(*rb.sample(batch_size, keys=("obs", "actions")))
-                disc_logits = disc(torch.cat([expert_inputs, policy_inputs]))
-                # L_D = mean BCE(D(expert) -> 1) + mean BCE(D(policy) -> 0): the sum of the two means
-                disc_loss = F.softplus(-disc_logits[:batch_size]).mean() + F.softplus(disc_logits[batch_size:]).mean()
-                # [choice] DAC's (||grad_x D(x)|| - 1)^2, x between expert and policy (standardised). Lazily
-                # applied (as StyleGAN2 does its R1), on every gp_frequency-th update with gp_frequency times the weight
-                if gradient_penalty > 0 and global_step % (disc_frequency * gp_frequency) == 0:
-                    mix = torch.rand(batch_size, 1, device=device)
-                    interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
-                    grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
-                    disc_loss = disc_loss + gp_frequency * gradient_penalty * (grad.norm(dim=1) - 1).pow(2).mean()
-                disc_optimizer.zero_grad(set_to_none=True)
-                disc_loss.backward()
-                disc_optimizer.step()
+                gp_weight = gp_frequency * gradient_penalty if global_step % (disc_frequency * gp_frequency) == 0 else 0.0
+                disc_loss, disc_logits = update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_weight)
 
             # 2. a replay batch, and the actor's samples at s and s'
             b_obs, b_actions, b_next_obs, b_terminations = rb.sample(batch_size)
@@ -617,7 +447,7 @@ def main(args: Args) -> None:
             with torch.no_grad():
                 # 3. R^I from the current D at sample time
                 rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
-                # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s)
+                # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s); none at s_abs
                 rewards_exploration = exploration_reward(log_prob.detach(), rewards_imitation if on_imitation_scale else None) * real
                 # 5. R^A = (1 - w) R^I + w R^E
                 rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
@@ -635,7 +465,7 @@ def main(args: Args) -> None:
             qf_loss.backward()
             q_optimizer.step()
 
-            # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
+            # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)] over real states; no critic parameter gradients
             if actor_step:
                 qf.requires_grad_(False)
                 actor_loss = ((alpha * log_prob - qf(b_obs, pi_actions).min(0).values) * real).sum() / real.sum().clamp(min=1)
@@ -644,65 +474,44 @@ def main(args: Args) -> None:
                 actor_optimizer.step()
                 qf.requires_grad_(True)
                 soft_update(q_target_params, q_params, tau)  # theta^- <- tau theta + (1 - tau) theta^-
-            guard(**{"R^A": rewards, "losses/disc_loss": disc_loss, "losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss})
+            guard.watch(global_step, **{"R^A": rewards, "losses/disc_loss": disc_loss, "losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss})
 
             if global_step % 100 == 0:
-                sps = int((global_step - log_step) / (time.time() - log_time))  # over the last 100 steps
-                log_step, log_time = global_step, time.time()
-                writer.add_scalar("charts/SPS", sps, global_step)
-                writer.add_scalar("losses/qf_loss", qf_loss.item(), global_step)
-                writer.add_scalar("losses/qf_values", q_values.mean().item(), global_step)
-                writer.add_scalar("losses/actor_loss", actor_loss.item(), global_step)
-                writer.add_scalar("losses/disc_loss", disc_loss.item(), global_step)
-                writer.add_scalar("disc/expert_accuracy", (disc_logits[:batch_size] > 0).float().mean().item(), global_step)
-                writer.add_scalar("disc/policy_accuracy", (disc_logits[batch_size:] < 0).float().mean().item(), global_step)
-                writer.add_scalar("rewards/imitation", rewards_imitation.mean().item(), global_step)
-                writer.add_scalar("rewards/exploration", rewards_exploration.mean().item(), global_step)
-                writer.add_scalar("rewards/learning_signal", rewards.mean().item(), global_step)
-                writer.add_scalar("charts/exploration_weight", exploration_weight, global_step)
+                guard.check()
+                sps, log_step, log_time = int((global_step - log_step) / (time.time() - log_time)), global_step, time.time()
+                log_update(writer, global_step, sps, qf_loss, q_values, actor_loss, disc_loss, disc_logits, batch_size, rewards_imitation,
+                           rewards_exploration, rewards, exploration_weight)  # fmt: skip
 
         if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
             test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes), expert_mean_return)
-            eval_log.writerow([global_step, *(test[key] for key in EVALS_HEADER[1:-1]), exploration_weight])
-            evals_file.flush()
-            for key in EVALS_HEADER[1:-1]:
-                writer.add_scalar(f"eval/{key}", test[key], global_step)
-            print(f"test at step {global_step}: {evaluate.format_report(test)}", flush=True)
+            log_test(writer, logs, global_step, test, exploration_weight)
 
         if terminated or truncated:
             episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
-            episode += 1
+            state["episode"] += 1
             training_returns.append(episode_return)
             writer.add_scalar("charts/episodic_return", episode_return, global_step)
             writer.add_scalar("charts/episodic_length", episode_length, global_step)
-            episode_log.writerow([episode, global_step, episode_return, episode_length, exploration_weight])
-            csv_file.flush()
-            if STOP_REQUESTED or global_step - last_checkpoint_step >= args.checkpoint_every:
+            logs.episode([state["episode"], global_step, episode_return, episode_length, exploration_weight])
+            if experiment.stop_requested() or global_step - last_checkpoint_step >= args.checkpoint_every:
                 save_checkpoint()
                 last_checkpoint_step = global_step
-                if STOP_REQUESTED:
+                if experiment.stop_requested():
                     raise Interrupted(f"stopped at step {global_step}; continue with: python {SCRIPT} --resume {run_dir}")
             obs = reset_env()
 
-        if time.time() - last_print >= 10:
-            sps = (global_step - print_step) / (time.time() - last_print)
-            last_print, print_step = time.time(), global_step
+        if console.due():
             last = f"{training_returns[-1]:.1f}" if training_returns else "-"
-            print(f"step {global_step} | {sps:.0f} steps/s | {episode} episodes | last return {last} | "
-                  f"w {exploration_weight:.3f}", flush=True)  # fmt: skip
+            console(global_step, f"{state['episode']} episodes | last return {last} | w {exploration_weight:.3f}")
 
-    save_checkpoint()  # the final state: a run stopped during evaluation resumes straight to it
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    csv_file.close()
-    evals_file.close()
+    if global_step != last_checkpoint_step or checkpoint is None:
+        save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
+    experiment.catch_stop_signals(False)
+    logs.close()
     env.close()
-    model_path = os.path.join(run_dir, "model.pt")
-    save_atomic({
-        "actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
-        "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
-        "exploration_weight": exploration_weight, "args": asdict(args),
-    }, model_path)  # fmt: skip
+    save_torch({"actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
+                "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
+                "exploration_weight": exploration_weight, "args": asdict(args)}, os.path.join(run_dir, "model.pt"), "the model")  # fmt: skip
 
     # evaluation: the shared test protocol of evaluate.py
     if args.eval_episodes > 0:
@@ -718,15 +527,67 @@ def main(args: Args) -> None:
     print(f"run folder: {run_dir}", flush=True)
 
 
+# ---------------------------------------------------------------------------------------------------
+# Logging and input checks: not the method
+# ---------------------------------------------------------------------------------------------------
+
+
+def log_update(writer, step, sps, qf_loss, q_values, actor_loss, disc_loss, disc_logits, batch_size, rewards_imitation,
+               rewards_exploration, rewards, exploration_weight) -> None:  # fmt: skip
+    writer.add_scalar("charts/SPS", sps, step)
+    writer.add_scalar("losses/qf_loss", qf_loss.item(), step)
+    writer.add_scalar("losses/qf_values", q_values.mean().item(), step)
+    writer.add_scalar("losses/actor_loss", actor_loss.item(), step)
+    writer.add_scalar("losses/disc_loss", disc_loss.item(), step)
+    writer.add_scalar("disc/expert_accuracy", (disc_logits[:batch_size] > 0).float().mean().item(), step)
+    writer.add_scalar("disc/policy_accuracy", (disc_logits[batch_size:] < 0).float().mean().item(), step)
+    writer.add_scalar("rewards/imitation", rewards_imitation.mean().item(), step)
+    writer.add_scalar("rewards/exploration", rewards_exploration.mean().item(), step)
+    writer.add_scalar("rewards/learning_signal", rewards.mean().item(), step)
+    writer.add_scalar("charts/exploration_weight", exploration_weight, step)
+
+
+def log_test(writer, logs, step, test, exploration_weight) -> None:
+    """A periodic test into evals.csv, the eval/* scalars and the console."""
+    keys = experiment.EVALS_HEADER[1:-1]
+    logs.test([step, *(test[key] for key in keys), exploration_weight])
+    for key in keys:
+        writer.add_scalar(f"eval/{key}", test[key], step)
+    print(f"test at step {step}: {evaluate.format_report(test)}", flush=True)
+
+
+RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
+                    "torch_threads", "cuda")  # fmt: skip
+
+
+def check_args(args: Args) -> None:
+    """One-line errors for invalid settings, before anything is built."""
+    experiment.check([
+        (0 <= args.alpha < math.inf, "--alpha must be finite and >= 0"),
+        (args.seed >= 0, "--seed must be >= 0"),
+        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr, args.disc_lr)), "--policy-lr, --q-lr and --disc-lr must be finite and > 0"),
+        (args.hidden_dim >= 1 and args.disc_hidden_dim >= 1, "--hidden-dim and --disc-hidden-dim must be >= 1"),
+        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
+         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
+        (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
+        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
+        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
+        (args.batch_size >= 2, "--batch-size must be >= 2"),
+        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
+        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
+        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
+        (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
+        (0 <= args.gradient_penalty < math.inf, "--gradient-penalty must be finite and >= 0"),
+        (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
+        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
+        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
+        (args.eval_every >= 0, "--eval-every must be >= 0"),
+        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
+        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
+        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
+    ])  # fmt: skip
+
+
 if __name__ == "__main__":
-    cli_args = tyro.cli(Args)
-    try:
-        main(cli_args)
-    except InputError as error:
-        fail(str(error))
-    except NonFiniteError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(1)
-    except (Interrupted, KeyboardInterrupt) as stop:
-        print(f"{stop or 'interrupted'}", file=sys.stderr)
-        sys.exit(130)
+    experiment.run_main(main, tyro.cli(Args))

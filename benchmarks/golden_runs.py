@@ -46,6 +46,8 @@ class Args:
     """write the hashes to this json"""
     check: Optional[str] = None
     """compare the hashes with this json; exit 1 when one differs"""
+    only: tuple[str, ...] = ()
+    """run only these (adaptive_hopper, fixed_lunarlander, experts_hopper); default: all"""
 
 
 def sha256(path: str) -> str:
@@ -69,6 +71,8 @@ def hashes_of(name: str, folder: str) -> dict[str, str]:
 def main(args: Args) -> None:
     results = {}
     for name, (script, *flags) in RUNS.items():
+        if args.only and name not in args.only:
+            continue
         folder = os.path.join(args.out, name)
         if os.path.exists(folder):
             raise SystemExit(f"error: --out {args.out}: {folder} exists; give an empty folder")
@@ -90,7 +94,8 @@ def main(args: Args) -> None:
     if args.check:
         with open(args.check) as file:
             expected = json.load(file)
-        changed = [f"{name} {key}" for name, values in expected.items() for key, value in values.items() if results.get(name, {}).get(key) != value]
+        changed = [f"{name} {key}" for name, values in expected.items() if name in results
+                   for key, value in values.items() if results[name].get(key) != value]  # fmt: skip
         print("all golden outputs identical" if not changed else f"changed: {', '.join(changed)}")
         sys.exit(1 if changed else 0)
 

@@ -53,7 +53,7 @@ def test_learning_signal_direction_and_range():
     assert learning_signal(0.0, 0.1) == pytest.approx(math.tanh(1.0))
     assert learning_signal(0.1, 0.1) == 0.0
     assert learning_signal(1.0, 0.1) < 0 < learning_signal(-1.0, 0.1)
-    assert -1 <= learning_signal(100.0, 0.1) <= 1
+    assert learning_signal(100.0, 0.1) == pytest.approx(math.tanh(-999.0))  # saturates at -1, never below
 
 
 def test_learning_progress_sign():
@@ -91,9 +91,9 @@ def test_the_teaching_diff_holds_only_the_controller():
     fixed, adaptive = (open(os.path.join(root, f"td3_sac_gail_{name}.py")).read().splitlines() for name in ("fixed", "adaptive"))
     diff = [line for line in difflib.unified_diff(fixed, adaptive, lineterm="", n=0) if line[:1] in "+-" and line[:3] not in ("+++", "---")]
     removed = [line for line in diff if line.startswith("-")]
-    # the fixed script's own words: 6 lines of its docstring, the Args doc of w and the comment on w
-    assert len(removed) <= 8, removed
-    assert len(diff) <= 130  # the paper's controller and the gap rule with its inputs
+    # the fixed script's own words: 7 lines of its docstring, the Args doc of w and the comment on w
+    assert len(removed) <= 9, removed
+    assert len(diff) <= 140  # the paper's controller and the gap rule with its inputs
     added = "\n".join(line for line in diff if line.startswith("+"))
     for name in ("def learning_progress", "def next_exploration_weight", "def imitation_gap", "adapt_window", "max_weight_change"):
         assert name in added
@@ -128,5 +128,9 @@ def test_next_exploration_weight_rejects_arguments_it_cannot_step_with(bad):
         next_exploration_weight(arguments.pop("weight"), 0.0, **arguments)
 
 
-def test_next_exploration_weight_returns_a_float():
-    assert type(next_exploration_weight(0, 5.0, **{**DEFAULTS, "min_weight": 0, "max_weight": 1})) is float
+def test_next_exploration_weight_of_numpy_inputs_is_a_json_number():
+    """w goes into episodes.csv, config and checkpoints: numpy scalars in must give a plain float out."""
+    import json
+
+    weight = next_exploration_weight(np.float32(0.1), np.float64(0.0), **DEFAULTS)
+    assert json.loads(json.dumps(weight)) == pytest.approx(0.11)

@@ -151,11 +151,19 @@ def test_invalid_controller_settings_are_rejected_before_training(tmp_path, flag
 
 @pytest.mark.parametrize("script", ["td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py"])
 def test_missing_experts_file_names_the_command_that_makes_it(tmp_path, script):
-    result = run_script(tmp_path, script, "--env-id", "Walker2d-v5", check=False)
-    assert_input_error(result, "experts/Walker2d-v5.npz", "python generate_experts.py --env-id Walker2d-v5")
+    # InvertedPendulum-v5 has no shipped experts, here or beside the scripts
+    result = run_script(tmp_path, script, "--env-id", "InvertedPendulum-v5", check=False)
+    assert_input_error(result, "experts/InvertedPendulum-v5.npz", "python generate_experts.py --env-id InvertedPendulum-v5")
     result = run_script(tmp_path, script, "--env-id", "Walker2d-v5", "--expert-path", "elsewhere/Walker2d-v5.npz", check=False)
     assert_input_error(result, "python generate_experts.py --env-id Walker2d-v5 --output-dir elsewhere")
     assert not (tmp_path / "runs").exists()
+
+
+def test_a_run_from_another_folder_finds_the_shipped_experts(tmp_path):
+    run_script(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "Hopper-v5", "--total-timesteps", 5, "--eval-episodes", 0, "--eval-every", 0)
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["expert_path"] == os.path.join(ROOT, "experts", "Hopper-v5.npz")
 
 
 def test_experts_of_another_env_are_rejected(tmp_path, tiny_experts):

@@ -10,7 +10,8 @@ import pytest
 import torch
 from conftest import TINY_EXPERT_FLAGS, assert_input_error, run_script
 
-from evaluate import EXPERT_KEYS, load_experts
+from common.envs import derived_seeds
+from common.expert_data import EXPERT_KEYS, load_experts
 
 
 @pytest.mark.parametrize("env_id", ["Hopper-v5", "LunarLanderContinuous-v3"])
@@ -35,7 +36,7 @@ def test_writes_a_dataset_that_matches_its_json_and_env(tiny_experts, env_id):
     assert {"gymnasium", "mujoco", "torch"} <= set(meta["versions"]) and "generate_experts.py" in meta["command"]
     # a stored episode's rewards add up to its return: replay its actions in the seeded env
     first = meta["selected"][0]
-    obs, _ = env.reset(seed=first["seed"] + 200_000 + first["episode"])
+    obs, _ = env.reset(seed=derived_seeds(first["seed"], "rollout", first["episode"] + 1)[-1])
     np.testing.assert_allclose(obs, data["observations"][0], atol=1e-5)
     total = sum(env.step(a)[1] for a in data["actions"][: data["episode_lengths"][0]])
     assert total == pytest.approx(data["episode_returns"][0], rel=1e-3, abs=1e-2)
@@ -135,9 +136,9 @@ def test_termination_ends_the_episode_and_the_bootstrap(tmp_path):
     np.testing.assert_array_equal(buffer["terminations"].astype(bool), expected)
     for end in ends[ends < buffer["size"] - 1]:
         assert not np.allclose(buffer["obs"][end + 1], buffer["next_obs"][end])
-    # reseed protocol: with --reseed-every 2, episode 3 starts from reset(seed=seed + 1)
+    # reseed protocol: with --reseed-every 2, episode 3 starts from the first seed of the reseed stream
     env = gym.make("Hopper-v5")
-    np.testing.assert_allclose(buffer["obs"][ends[1] + 1], env.reset(seed=2)[0], atol=1e-6)
+    np.testing.assert_allclose(buffer["obs"][ends[1] + 1], env.reset(seed=derived_seeds(1, "reseed", 1)[0])[0], atol=1e-6)
 
 
 def test_load_experts_accepts_other_tools_dtypes(tmp_path):

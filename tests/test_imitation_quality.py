@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from conftest import ROOT, run_script
-from evaluate import derived_seeds
+from common.envs import derived_seeds
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
 from td3_sac_gail_fixed import Discriminator, exploration_reward
 
@@ -222,7 +222,9 @@ def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts,
     assert report["expert_policy"]["expert_surpassing_rate"] == 50.0 and report["expert_policy"]["seed"] == 7
     assert report["expert_policy"]["mean_return"] == pytest.approx(expert_mean - 1.0)
 
-    written, _ = evaluate.report(evaluate.ReportArgs(runs=str(folder / "runs"), out=str(tmp_path / "report")))
+    from common.report import ReportArgs, report
+
+    written, _ = report(ReportArgs(runs=str(folder / "runs"), out=str(tmp_path / "report")))
     table = (tmp_path / "report" / "summary.md").read_text()
     assert "| expert policy | 1 |" in table and "50.0 ± 0.0" in table
     assert "test_return.png" not in written and "exploration_weight.png" in written

@@ -222,7 +222,7 @@ def test_full_disk_keeps_the_previous_checkpoint(in_experts_folder, monkeypatch)
     assert checkpoint["global_step"] >= 200  # the second checkpoint survived the third's failure
 
 
-@pytest.mark.parametrize("script", ["td3_sac_gail_fixed", "td3_sac_gail_adaptive", "generate_experts"])
+@pytest.mark.parametrize("script", ["td3_sac_gail_fixed", "td3_sac_gail_adaptive", "td3_sac"])
 def test_the_soft_update_leaves_the_targets_without_autograd_history(script):
     """Recorded by autograd, theta^- would gain a grad_fn per update and chain every step onto the last
     (a leak of a few KB per step, found as RSS growing through a 200k-step run)."""

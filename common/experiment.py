@@ -1,0 +1,263 @@
+"""The run folder and what keeps a long run safe: resume rules, checkpoints' RNG state, clean stops on
+SIGINT/SIGTERM, episode and test logs that continue, a NaN guard without a per-step device sync, and
+the progress line. None of it is the method; the scripts read as the method with these calls in it."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import random
+import signal
+import sys
+import time
+from dataclasses import asdict, fields
+from typing import Optional
+
+import numpy as np
+import torch
+from torch.utils.tensorboard import SummaryWriter
+
+from common.files import InputError, fail, write_json_atomic
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM: the run saved a checkpoint and stops."""
+
+
+class NonFiniteError(Exception):
+    """A loss, a reward or a weight became NaN or inf."""
+
+
+# a clean stop: SIGINT / SIGTERM ask the loop to save a checkpoint at the next episode end
+
+_stop = {"requested": False}
+
+
+def request_stop(signum, frame) -> None:
+    _stop["requested"] = True
+    print("stopping: a checkpoint is saved at the end of this episode", flush=True)
+
+
+def stop_requested() -> bool:
+    return _stop["requested"]
+
+
+def catch_stop_signals(catch: bool = True) -> None:
+    """Route SIGINT and SIGTERM to request_stop (catch=True), or give them back their defaults."""
+    signal.signal(signal.SIGINT, request_stop if catch else signal.default_int_handler)
+    signal.signal(signal.SIGTERM, request_stop if catch else signal.SIG_DFL)
+
+
+def run_main(main, args) -> None:
+    """Run a script's main(args) with the project's exits: bad input 2, a NaN 1, a stop 130."""
+    try:
+        main(args)
+    except InputError as error:
+        fail(str(error))
+    except NonFiniteError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
+    except (Interrupted, KeyboardInterrupt) as stop:
+        print(f"{stop or 'interrupted'}", file=sys.stderr)
+        sys.exit(130)
+
+
+# flags and checkpoints
+
+
+def check(checks: list[tuple[bool, str]]) -> None:
+    """One-line errors for invalid settings, before anything is built: the first failing check's message."""
+    for ok, message in checks:
+        if not ok:
+            raise InputError(message)
+
+
+def load_checkpoint(args, script: str, checkpoint_format: int, overrides: tuple[str, ...]):
+    """The checkpoint in --resume's folder and the run's own settings. Refuses another script's, another
+    env's or another format's checkpoint, and flags that change a learning setting: only the schedule
+    flags in `overrides` may change."""
+    defaults = type(args)
+    path = os.path.join(args.resume, "checkpoint.pt")
+    if not os.path.isfile(path):
+        raise InputError(f"--resume {args.resume}: not a run folder (it holds no checkpoint.pt)")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:
+        raise InputError(f"--resume {path}: cannot read the checkpoint ({type(error).__name__})") from None
+    if not isinstance(checkpoint, dict) or checkpoint.get("format") != checkpoint_format:
+        found = checkpoint.get("format") if isinstance(checkpoint, dict) else None
+        raise InputError(f"--resume {path}: checkpoint format {found} is not this script's format {checkpoint_format}")
+    if checkpoint.get("script") != script:
+        raise InputError(f"--resume {path}: the checkpoint was made by {checkpoint.get('script')}, not {script}")
+    run_env = checkpoint["args"]["env_id"]
+    if args.env_id not in (defaults.env_id, run_env):
+        raise InputError(f"--env-id {args.env_id}: the run in {args.resume} is on {run_env}")
+    given = {f.name: getattr(args, f.name) for f in fields(defaults) if getattr(args, f.name) != f.default and f.name != "resume"}
+    changed = sorted(key for key, value in given.items() if key not in overrides and value != checkpoint["args"].get(key))
+    if changed:
+        flags = ", ".join("--" + key.replace("_", "-") for key in changed)
+        allowed = ", ".join("--" + key.replace("_", "-") for key in overrides)
+        raise InputError(f"--resume {args.resume}: a resumed run keeps its own settings; drop {flags} (only {allowed} may change)")
+    kept = {key: value for key, value in given.items() if key in overrides}
+    return defaults(**{**checkpoint["args"], **kept, "resume": args.resume}), checkpoint
+
+
+def open_run(args, checkpoint: Optional[dict]):
+    """runs/<env_id>__<exp_name>__<seed>__<unix_time>/ for a new run, or the resumed run's folder, with
+    its config.json (rewritten: a resumed run's schedule may have changed) and a SummaryWriter that
+    drops the events logged after the checkpoint. Returns (run_dir, run_name, writer)."""
+    if checkpoint is None:
+        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+        run_dir = getattr(args, "run_dir", None) or os.path.join("runs", run_name)
+        os.makedirs(run_dir, exist_ok=True)
+    else:
+        run_dir = args.resume.rstrip("/")
+        run_name = os.path.basename(run_dir)
+    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
+    writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)
+    if checkpoint is None:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
+    return run_dir, run_name, writer
+
+
+def seed_and_pick_device(seed: int, torch_threads: int, cuda: bool) -> torch.device:
+    """Seed python, numpy and torch; deterministic algorithms; the GPU when there is one and --cuda."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    device = torch.device("cuda" if torch.cuda.is_available() and cuda else "cpu")
+    if device.type == "cuda":  # cuBLAS is deterministic only with a fixed workspace (PyTorch's reproducibility notes)
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True)
+    torch.set_flush_denormal(True)  # denormal floats cost ~100x on x86 CPUs; tiny gradients and Adam moments underflow into them
+    if torch_threads > 0:
+        torch.set_num_threads(torch_threads)
+    return device
+
+
+def rng_state(env) -> dict:
+    """Every random stream a run draws from, for its checkpoint."""
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+            "env": env.unwrapped.np_random.bit_generator.state, "action_space": env.action_space.np_random.bit_generator.state}  # fmt: skip
+
+
+def restore_rng_state(rng: dict, env, seed: int) -> None:
+    random.setstate(rng["python"])
+    np.random.set_state(rng["numpy"])
+    torch.set_rng_state(rng["torch"])
+    if rng.get("cuda") and torch.cuda.is_available() and len(rng["cuda"]) == torch.cuda.device_count():
+        torch.cuda.set_rng_state_all(rng["cuda"])
+    env.reset(seed=seed)  # builds the env's generators, then they are restored
+    env.unwrapped.np_random.bit_generator.state = rng["env"]
+    env.action_space.np_random.bit_generator.state = rng["action_space"]
+
+
+# logs that continue where the checkpoint left off
+
+
+EVALS_HEADER = ["global_step", "mean_return", "reward_sd", "expert_surpassing_rate", "normalized_return", "exploration_weight"]
+
+
+def _read_rows(path: str) -> list[list[str]]:
+    if not os.path.isfile(path):
+        return []
+    with open(path, newline="") as file:
+        return list(csv.reader(file))
+
+
+def _rewrite(path: str, rows: list[list]):
+    with open(path, "w", newline="") as file:
+        csv.writer(file).writerows(rows)
+    file = open(path, "a", newline="")
+    return file, csv.writer(file)
+
+
+class RunLogs:
+    """episodes.csv (one row per training episode) and evals.csv (one row per periodic test). A
+    resumed run keeps the rows up to its checkpoint and appends after them."""
+
+    def __init__(self, run_dir: str, episode_header: list[str], checkpoint: Optional[dict], with_evals: bool = True):
+        episodes_path, evals_path = os.path.join(run_dir, "episodes.csv"), os.path.join(run_dir, "evals.csv")
+        episode_rows, eval_rows = [episode_header], [EVALS_HEADER]
+        if checkpoint is not None:
+            episode, step = checkpoint["episode"], checkpoint["global_step"]
+            episode_rows = _read_rows(episodes_path)[: episode + 1]
+            if len(episode_rows) != episode + 1 or episode_rows[0] != episode_header:
+                raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
+            eval_rows += [row for row in _read_rows(evals_path)[1:] if row[:1] and row[0].isdigit() and int(row[0]) <= step]
+        self.files, self.episodes, self.evals = [], None, None
+        self.episode_file, self.episodes = _rewrite(episodes_path, episode_rows)
+        self.files.append(self.episode_file)
+        if with_evals:
+            self.eval_file, self.evals = _rewrite(evals_path, eval_rows)
+            self.files.append(self.eval_file)
+
+    def episode(self, row: list) -> None:
+        self.episodes.writerow(row)
+        self.episode_file.flush()
+
+    def test(self, row: list) -> None:
+        self.evals.writerow(row)
+        self.eval_file.flush()
+
+    def flush(self) -> None:
+        for file in self.files:
+            file.flush()
+
+    def close(self) -> None:
+        for file in self.files:
+            file.close()
+
+
+class NaNGuard:
+    """The NaN guard. `watch` keeps a flag per quantity on the device and the step of the first
+    non-finite value, with no sync; `check` reads them (once per log interval, at a checkpoint and at
+    the end) and names the quantity and the step, and the last good checkpoint."""
+
+    def __init__(self, device, checkpoint_path: str):
+        self.device, self.checkpoint_path, self.names = device, checkpoint_path, None
+        self.first_bad_step = torch.full((), -1, dtype=torch.int64, device=device)
+        self.last_good_step = None
+
+    def watch(self, step: int, **quantities) -> None:
+        if self.names is None:
+            self.names = list(quantities)
+            self.bad = torch.zeros(len(self.names), dtype=torch.bool, device=self.device)
+        finite = torch.isfinite(torch.stack([q.detach().sum() for q in quantities.values()]))
+        fresh = (self.first_bad_step < 0) & ~finite.all()  # the first non-finite step only
+        self.first_bad_step = torch.where(fresh, step, self.first_bad_step)
+        self.bad = torch.where(fresh, ~finite, self.bad)
+
+    def check(self, step: Optional[int] = None, **quantities) -> None:
+        """Raise NonFiniteError if a watched quantity was non-finite, or one given here is now (at `step`)."""
+        where = (f"the last good checkpoint is {self.checkpoint_path} (step {self.last_good_step})"
+                 if self.last_good_step is not None and os.path.exists(self.checkpoint_path) else "no checkpoint was saved yet")  # fmt: skip
+        if self.names is not None and int(self.first_bad_step) >= 0:
+            name = self.names[int(self.bad.int().argmax())]
+            raise NonFiniteError(f"{name} is not finite at step {int(self.first_bad_step)}; {where}")
+        for name, value in quantities.items():
+            if not bool(torch.isfinite(value).all()):
+                raise NonFiniteError(f"{name} is not finite at step {step}; {where}")
+
+
+class Progress:
+    """A line every 10 s: step / total, steps/s, episodes, the last return and the time left."""
+
+    def __init__(self, total: int, step: int, label: str = ""):
+        self.total, self.label = total, label
+        self.last_time, self.last_step, self.start_time, self.start_step = time.time(), step, time.time(), step
+
+    def due(self) -> bool:
+        return time.time() - self.last_time >= 10
+
+    def __call__(self, step: int, text: str) -> None:
+        now = time.time()
+        sps = (step - self.last_step) / (now - self.last_time)
+        average = (step - self.start_step) / max(now - self.start_time, 1e-9)
+        left = (self.total - step) / average if average > 0 and self.total > 0 else math.nan
+        eta = "-" if not math.isfinite(left) else time.strftime("%H:%M:%S", time.gmtime(max(left, 0)))
+        total = f"/{self.total}" if self.total > 0 else ""
+        print(f"{self.label}step {step}{total} | {sps:.0f} steps/s | {text} | left {eta}", flush=True)
+        self.last_time, self.last_step = now, step

@@ -1,0 +1,190 @@
+"""The expert-data contract (docs/algorithm.md §1): `<env-id>.npz` with a `<env-id>.json` sidecar.
+
+The reader (`load_experts`) and the writer (`save_experts`) live here together with the key list, so
+the format is defined in one place. Files from other tools are accepted where they hold enough to
+derive the contract's arrays."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Optional
+
+import numpy as np
+
+from common.files import InputError, read_json_object, save_npz, write_json_atomic
+
+
+EXPERT_KEYS = (
+    "observations",
+    "actions",
+    "next_observations",
+    "terminations",
+    "episode_returns",
+    "episode_lengths",
+    "episode_starts",
+)
+
+
+def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
+    """Fill in episode_starts, episode_lengths or episode_returns where the others determine them."""
+    observations = raw.get("observations")
+    num_transitions = observations.shape[0] if observations is not None and observations.ndim > 0 else None
+    if "episode_starts" not in raw and "episode_lengths" in raw:
+        raw["episode_starts"] = np.concatenate([[0], np.cumsum(raw["episode_lengths"].reshape(-1))[:-1]])
+    if "episode_lengths" not in raw and "episode_starts" in raw and num_transitions is not None:
+        raw["episode_lengths"] = np.diff(np.append(raw["episode_starts"].reshape(-1), num_transitions))
+    if "episode_returns" not in raw and "rewards" in raw and "episode_starts" in raw:
+        rewards, starts = raw["rewards"].reshape(-1).astype(np.float64), raw["episode_starts"].reshape(-1)
+        valid = len(rewards) == num_transitions and len(starts) > 0 and starts[0] == 0 and np.all(np.diff(starts) > 0)
+        if not valid or starts[-1] >= len(rewards):
+            raise InputError(f"{path}: cannot derive episode_returns: rewards or episode_starts do not fit the transitions")
+        raw["episode_returns"] = np.add.reduceat(rewards, starts.astype(np.int64))  # the sum over each episode
+
+
+def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None) -> dict[str, np.ndarray]:
+    """Load and check an experts .npz. Raises InputError naming the file and the problem.
+
+    With env_id, a sidecar .json beside the file that names another environment is refused: Walker2d
+    and HalfCheetah, for one, share their spaces, so the shapes alone would not catch the mix-up.
+
+    Files from other tools are accepted as long as they hold the seven arrays with consistent
+    shapes, or enough to derive the missing ones: episode_starts from episode_lengths or the other way
+    round, and episode_returns from per-step `rewards`. Dtypes are converted (float32 for data, int64
+    episode indices)."""
+    if not os.path.exists(path):
+        raise InputError(f"{path}: experts file not found")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, "rewards") if key in npz.files}
+    except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
+        raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
+    for key, value in raw.items():
+        if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
+            raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
+    derive_episode_arrays(path, raw)
+    missing = [key for key in EXPERT_KEYS if key not in raw]
+    if missing:
+        raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
+    data = {
+        "observations": raw["observations"].astype(np.float32),
+        "actions": raw["actions"].astype(np.float32),
+        "next_observations": raw["next_observations"].astype(np.float32),
+        "terminations": raw["terminations"].astype(np.float32).reshape(-1),
+        "episode_returns": raw["episode_returns"].astype(np.float64).reshape(-1),
+        "episode_lengths": raw["episode_lengths"].reshape(-1),
+        "episode_starts": raw["episode_starts"].reshape(-1),
+    }
+    observations, actions = data["observations"], data["actions"]
+    if observations.ndim != 2 or actions.ndim != 2:
+        raise InputError(f"{path}: observations and actions must be 2-D, got {observations.shape} and {actions.shape}")
+    num_transitions = observations.shape[0]
+    if num_transitions == 0:
+        raise InputError(f"{path}: experts file holds no transitions")
+    if data["next_observations"].shape != observations.shape:
+        raise InputError(f"{path}: next_observations {data['next_observations'].shape} != observations {observations.shape}")
+    if actions.shape[0] != num_transitions or data["terminations"].shape[0] != num_transitions:
+        raise InputError(
+            f"{path}: inconsistent shapes: {num_transitions} observations, {actions.shape[0]} actions, "
+            f"{data['terminations'].shape[0]} terminations"
+        )
+    num_episodes = data["episode_returns"].shape[0]
+    if num_episodes == 0 or data["episode_lengths"].shape[0] != num_episodes or data["episode_starts"].shape[0] != num_episodes:
+        raise InputError(
+            f"{path}: inconsistent episode arrays: {num_episodes} returns, {data['episode_lengths'].shape[0]} lengths, "
+            f"{data['episode_starts'].shape[0]} starts"
+        )
+    for key in ("episode_lengths", "episode_starts"):
+        values = data[key]
+        if not np.all(np.isfinite(values)) or not np.all(values == np.round(values)):
+            raise InputError(f"{path}: {key} must hold whole numbers")
+        data[key] = values.astype(np.int64)
+    lengths, starts = data["episode_lengths"], data["episode_starts"]
+    if np.any(lengths < 1) or lengths.sum() != num_transitions:
+        raise InputError(f"{path}: episode_lengths sum to {lengths.sum()}, not the {num_transitions} transitions")
+    if not np.array_equal(starts, np.concatenate([[0], np.cumsum(lengths)[:-1]])):
+        raise InputError(f"{path}: episode_starts do not match episode_lengths")
+    for key, value in data.items():
+        if not np.all(np.isfinite(value)):
+            raise InputError(f"{path}: {key} holds NaN or inf")
+    if not np.all((data["terminations"] == 0) | (data["terminations"] == 1)):
+        raise InputError(f"{path}: terminations must be 0 or 1 (or booleans)")
+    if obs_dim is not None and observations.shape[1] != obs_dim:
+        raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
+    if act_dim is not None and actions.shape[1] != act_dim:
+        raise InputError(f"{path}: actions have dimension {actions.shape[1]}, the environment's have {act_dim}")
+    sidecar_env = _sidecar_env_id(path)
+    if env_id is not None and sidecar_env not in (None, env_id):
+        raise InputError(f"{path}: experts were made for {sidecar_env} (its .json says so), not {env_id}")
+    return data
+
+
+def _sidecar_env_id(path: str) -> Optional[str]:
+    """The env_id in the .json beside an experts .npz; None where there is no readable one."""
+    env_id = read_json_object(os.path.splitext(path)[0] + ".json").get("env_id")
+    return env_id if isinstance(env_id, str) else None
+
+
+def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> float:
+    """R_e from an experts .json sidecar (its expert_mean_return) or, for an .npz, the mean episode return.
+
+    The data beside a .json is checked too, and both are checked against the env when one is given."""
+    if not os.path.exists(path):
+        raise InputError(f"{path}: experts file not found")
+    if not path.endswith(".json"):
+        return float(load_experts(path, obs_dim, act_dim, env_id)["episode_returns"].mean())
+    try:
+        with open(path) as file:
+            meta = json.load(file)
+        value = float(meta["expert_mean_return"])
+    except KeyError:
+        raise InputError(f"{path}: experts json lacks expert_mean_return") from None
+    except (OSError, ValueError, TypeError, UnicodeDecodeError, RecursionError) as error:
+        raise InputError(f"{path}: cannot read experts json ({type(error).__name__})") from None
+    if not math.isfinite(value):
+        raise InputError(f"{path}: expert_mean_return is not finite")
+    if env_id is not None and meta.get("env_id", env_id) != env_id:
+        raise InputError(f"{path}: experts were made for {meta['env_id']}, not {env_id}")
+    data_path = path[: -len(".json")] + ".npz"
+    if os.path.exists(data_path):
+        data_mean = float(load_experts(data_path, obs_dim, act_dim)["episode_returns"].mean())  # this json's env is checked above
+        if not math.isclose(value, data_mean, rel_tol=1e-6, abs_tol=1e-6):
+            raise InputError(f"{path}: expert_mean_return {value:.6g} is not the mean episode return {data_mean:.6g} of {data_path}")
+    return value
+
+
+def save_experts(output_dir: str, env_id: str, dataset: dict[str, np.ndarray], meta: dict) -> tuple[str, str]:
+    """Write `<output_dir>/<env_id>.npz` (the arrays of EXPERT_KEYS) and its `.json` sidecar (`meta`,
+    which must hold env_id and expert_mean_return), each atomically. Returns both paths."""
+    missing = [key for key in EXPERT_KEYS if key not in dataset]
+    if missing or meta.get("env_id") != env_id or "expert_mean_return" not in meta:
+        raise ValueError(f"save_experts: the dataset lacks {missing} or the json its env_id / expert_mean_return")
+    npz_path, json_path = (os.path.join(output_dir, f"{env_id}.{ext}") for ext in ("npz", "json"))
+    save_npz(npz_path, {key: dataset[key] for key in EXPERT_KEYS}, compressed=True)
+    write_json_atomic(json_path, meta)
+    return npz_path, json_path
+
+
+PROJECT_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def default_expert_path(env_id: str) -> str:
+    """experts/<env-id>.npz in the current folder if it is there, else the one shipped beside the scripts,
+    so that a run started from any folder finds the shipped experts."""
+    here = os.path.join("experts", f"{env_id}.npz")
+    shipped = os.path.join(PROJECT_ROOT, "experts", f"{env_id}.npz")
+    return shipped if not os.path.exists(here) and os.path.exists(shipped) else here
+
+
+def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+    """load_experts for a training script: a missing file gets the generate_experts.py command that makes it."""
+    if not os.path.exists(expert_path):
+        folder = os.path.dirname(expert_path) or "."
+        command = f"python generate_experts.py --env-id {env_id}"
+        if os.path.basename(expert_path) != f"{env_id}.npz":
+            command += f" --output-dir {folder}, then rename {folder}/{env_id}.npz to {expert_path}"
+        elif os.path.normpath(folder) != "experts":
+            command += f" --output-dir {folder}"
+        raise InputError(f"--expert-path {expert_path}: experts file not found; make it with: {command}")
+    return load_experts(expert_path, obs_dim, act_dim, env_id=env_id)

@@ -1,0 +1,309 @@
+"""`python evaluate.py report`: the paper's tables and plots from a folder of runs, mu +- sigma over seeds.
+
+Everything is recomputed from the runs' raw files (config.json, episodes.csv, evals.csv, eval.json),
+so the report regenerates from committed results."""
+
+from __future__ import annotations
+
+import csv
+import glob
+import json
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.files import InputError
+import evaluate  # the metrics; a module reference, so that evaluate.py may import this file lazily
+
+
+
+@dataclass
+class ReportArgs:
+    runs: str
+    """a folder holding runs (a sweep's results folder, or any folder with runs/<run_name>/ inside)"""
+    out: str
+    """where the tables (markdown and CSV) and the plots (PNG) go"""
+    window: int = 20
+    """W for the convergence episode and the smoothing of the reward curves"""
+
+
+def read_run(run_dir: str) -> dict:
+    """A run's config, training episodes and test returns. Raises InputError saying what is missing."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as file:
+            config = json.load(file)
+        env_id, name, seed = config["env_id"], config["exp_name"], int(config["seed"])
+        if not (isinstance(env_id, str) and isinstance(name, str)):
+            raise TypeError("env_id and exp_name must be strings")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        raise InputError(f"{run_dir}: unreadable config.json ({type(error).__name__}: {error})") from None
+    alpha = config.get("alpha")
+    alpha = alpha if isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and math.isfinite(alpha) else None
+    try:
+        with open(os.path.join(run_dir, "episodes.csv"), newline="") as file:
+            rows = list(csv.DictReader(file))
+        steps = [int(row["global_step"]) for row in rows]
+        returns = [float(row["return"]) for row in rows]
+        weights = [float(row["exploration_weight"]) for row in rows]
+    except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+        raise InputError(f"{run_dir}: unreadable episodes.csv ({type(error).__name__}: {error})") from None
+    eval_path = os.path.join(run_dir, "eval.json")
+    if not os.path.exists(eval_path):
+        raise InputError(f"{run_dir}: no eval.json (unfinished, or run with --eval-episodes 0)")
+    try:
+        with open(eval_path) as file:
+            report = json.load(file)
+        test_returns, expert_mean = [float(r) for r in report["returns"]], float(report["expert_mean_return"])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise InputError(f"{eval_path}: unreadable ({type(error).__name__}: {error})") from None
+    if not test_returns:
+        raise InputError(f"{eval_path}: holds no test returns")
+    if not all(math.isfinite(value) for value in [*returns, *test_returns, expert_mean]):
+        raise InputError(f"{run_dir}: holds a NaN or inf return (in episodes.csv or eval.json)")
+    expert_policy = report.get("expert_policy")
+    try:  # the expert actor's own test, the yardstick row; optional
+        expert_policy_returns = [float(r) for r in expert_policy["returns"]] if isinstance(expert_policy, dict) else []
+    except (KeyError, TypeError, ValueError):
+        expert_policy_returns = []
+    eval_steps, eval_returns = [], []
+    evals_path = os.path.join(run_dir, "evals.csv")
+    if os.path.exists(evals_path):  # the periodic tests of --eval-every; optional
+        try:
+            with open(evals_path, newline="") as file:
+                eval_rows = list(csv.DictReader(file))
+            eval_steps = [int(row["global_step"]) for row in eval_rows]
+            eval_returns = [float(row["mean_return"]) for row in eval_rows]
+        except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+            raise InputError(f"{evals_path}: unreadable ({type(error).__name__}: {error})") from None
+    return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
+            "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
+            "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
+            "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)]}  # fmt: skip
+
+
+def collect_runs(root: str) -> tuple[list[dict], list[str]]:
+    """Every run under `root` (a folder with config.json), and one line per run that was skipped."""
+    if not os.path.isdir(root):
+        raise InputError(f"--runs {root}: not a folder")
+    run_dirs = sorted(os.path.dirname(path) for path in glob.glob(os.path.join(root, "**", "config.json"), recursive=True))
+    run_dirs = [d for d in run_dirs if os.path.exists(os.path.join(d, "episodes.csv"))]
+    if not run_dirs:
+        raise InputError(f"--runs {root}: no runs found (a run is a folder with config.json and episodes.csv)")
+    runs, skipped = [], []
+    for run_dir in run_dirs:
+        try:
+            runs.append(read_run(run_dir))
+        except InputError as error:
+            skipped.append(str(error))
+    if not runs:
+        raise InputError(f"--runs {root}: none of the {len(run_dirs)} runs can be reported: {skipped[0]}")
+    return runs, skipped
+
+
+def summarize(runs: list[dict], window: int) -> list[dict]:
+    """One row per (env, configuration): mu and sigma over seeds, recomputed from the raw returns."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for run in runs:
+        groups.setdefault((run["env_id"], run["config"]), []).append(run)
+    rows = []
+    for (env_id, name), group in sorted(groups.items()):
+        per_seed = {
+            "mean_return": [float(np.mean(r["test_returns"])) for r in group],
+            "expert_surpassing_rate": [evaluate.expert_surpassing_rate(r["test_returns"], r["expert_mean_return"]) for r in group],
+            "normalized_return": [evaluate.normalized_return(float(np.mean(r["test_returns"])), r["expert_mean_return"]) for r in group],
+            "reward_sd": [evaluate.reward_sd(r["test_returns"]) for r in group],
+        }
+        converged = [c for c in (evaluate.convergence_episode(r["returns"], window) for r in group) if c is not None]
+        row = {"env_id": env_id, "config": name, "n": len(group), "seeds": sorted(r["seed"] for r in group),
+               "alpha": group[0]["alpha"], "expert_mean_return": group[0]["expert_mean_return"]}  # fmt: skip
+        for key, values in per_seed.items():
+            row[key], row[f"{key}_sd"] = evaluate.mean_and_sd(values)
+        row["convergence_episode"], row["convergence_episode_sd"] = evaluate.mean_and_sd(converged) if converged else (None, None)
+        row["n_converged"] = len(converged)
+        rows.append(row)
+    for env_id in sorted({run["env_id"] for run in runs}):  # the yardstick: the expert policy's own test
+        run = next((r for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]), None)
+        if run is None:
+            continue
+        returns, expert_mean = run["expert_policy_returns"], run["expert_mean_return"]
+        row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": 1, "seeds": [], "alpha": None, "expert_mean_return": expert_mean,
+               "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0}  # fmt: skip
+        for key, value in (("mean_return", float(np.mean(returns))), ("expert_surpassing_rate", evaluate.expert_surpassing_rate(returns, expert_mean)),
+                           ("normalized_return", evaluate.normalized_return(float(np.mean(returns)), expert_mean)), ("reward_sd", evaluate.reward_sd(returns))):  # fmt: skip
+            row[key], row[f"{key}_sd"] = value, 0.0
+        rows.append(row)
+    return rows
+
+
+EXPERT_POLICY_ROW = "expert policy"
+
+
+def _pm(mean, sd, digits=1) -> str:
+    return "-" if mean is None else f"{mean:.{digits}f} ± {sd:.{digits}f}"
+
+
+def write_tables(rows: list[dict], out: str) -> list[str]:
+    written = []
+    # Table III's columns for every (env, configuration)
+    columns = ["env_id", "config", "n", "mean_return", "mean_return_sd", "expert_surpassing_rate", "expert_surpassing_rate_sd",
+               "normalized_return", "normalized_return_sd", "reward_sd", "reward_sd_sd", "convergence_episode",
+               "convergence_episode_sd", "n_converged", "expert_mean_return"]  # fmt: skip
+    with open(os.path.join(out, "summary.csv"), "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| env | configuration | n | mean test reward | P_E (%) | normalised return | reward SD | convergence episode |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        convergence = _pm(r["convergence_episode"], r["convergence_episode_sd"], 0) + f" ({r['n_converged']}/{r['n']})"
+        lines.append(f"| {r['env_id']} | {r['config']} | {r['n']} | {_pm(r['mean_return'], r['mean_return_sd'])} | "
+                     f"{_pm(r['expert_surpassing_rate'], r['expert_surpassing_rate_sd'])} | "
+                     f"{_pm(r['normalized_return'], r['normalized_return_sd'], 3)} | {_pm(r['reward_sd'], r['reward_sd_sd'])} | "
+                     f"{convergence} |")  # fmt: skip
+    written += _write_markdown(out, "summary.md", "Test results, μ ± σ over seeds (Table III's columns)", lines)
+    # Table II: P_E per env and configuration
+    envs, configs = sorted({r["env_id"] for r in rows}), list(dict.fromkeys(r["config"] for r in rows))
+    cell = {(r["env_id"], r["config"]): r for r in rows}
+    lines = ["| env | " + " | ".join(configs) + " |", "|---|" + "---|" * len(configs)]
+    csv_rows = [["env_id", *[f"{c}_{k}" for c in configs for k in ("P_E", "P_E_sd", "n")]]]
+    for env_id in envs:
+        found = [cell.get((env_id, c)) for c in configs]
+        lines.append(f"| {env_id} | " + " | ".join(
+            "-" if r is None else f"{_pm(r['expert_surpassing_rate'], r['expert_surpassing_rate_sd'])} (n={r['n']})" for r in found) + " |")  # fmt: skip
+        csv_rows.append([env_id, *[v for r in found for v in ((None, None, 0) if r is None else
+                                                                (r["expert_surpassing_rate"], r["expert_surpassing_rate_sd"], r["n"]))]])  # fmt: skip
+    with open(os.path.join(out, "table2_expert_surpassing.csv"), "w", newline="") as file:
+        csv.writer(file).writerows(csv_rows)
+    written += _write_markdown(out, "table2_expert_surpassing.md", "Expert-surpassing rate P_E (%), μ ± σ over seeds (Table II)", lines)
+    return written + ["summary.csv", "table2_expert_surpassing.csv"]
+
+
+def _write_markdown(out: str, name: str, title: str, lines: list[str]) -> list[str]:
+    with open(os.path.join(out, name), "w") as file:
+        file.write(f"# {title}\n\n" + "\n".join(lines) + "\n")
+    return [name]
+
+
+def _smoothed(values, window: int) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < window:
+        return values
+    cumulative = np.concatenate([[0.0], np.cumsum(values)])
+    head = cumulative[1:window] / np.arange(1, window)  # growing window until W episodes exist
+    return np.concatenate([head, (cumulative[window:] - cumulative[:-window]) / window])
+
+
+def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    envs = sorted({r["env_id"] for r in runs})
+    configs = list(dict.fromkeys(r["config"] for r in rows))
+    colors = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(configs)}
+    written = []
+
+    def panels(title):
+        figure, axes = plt.subplots(1, len(envs), figsize=(max(7.0, 4.5 * len(envs)), 3.6), squeeze=False)
+        figure.suptitle(title)
+        return figure, axes[0]
+
+    def save(figure, name):
+        figure.tight_layout()
+        figure.savefig(os.path.join(out, name), dpi=110)
+        plt.close(figure)
+        written.append(name)
+
+    def expert_line(axis, env_id):
+        expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
+        axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean")
+        low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
+        axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
+
+    # training reward curves: mean +- SD over seeds against the training episode
+    figure, axes = panels(f"Training return (trailing mean of {window} episodes), mean ± SD over seeds")
+    for axis, env_id in zip(axes, envs):
+        for config in configs:
+            series = [r["returns"] for r in runs if r["env_id"] == env_id and r["config"] == config and r["returns"]]
+            if not series:
+                continue
+            length = min(len(s) for s in series)
+            curves = np.stack([_smoothed(s, window)[:length] for s in series])
+            episodes = np.arange(1, length + 1)
+            axis.plot(episodes, curves.mean(0), color=colors[config], label=f"{config} (n={len(series)})")
+            axis.fill_between(episodes, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
+        expert_line(axis, env_id)
+        axis.set(title=env_id, xlabel="episode", ylabel="episodic return")
+        axis.legend(fontsize=7)
+    save(figure, "reward_curves.png")
+
+    # the periodic test return and w against env steps: mean +- SD over seeds, on the steps all seeds reached
+    for keys, name, title, ylabel in ((("eval_steps", "eval_returns"), "test_return.png", "Deterministic test return (--eval-every)", "test return"),
+                                      (("steps", "weights"), "exploration_weight.png", "Exploration weight w", "w")):  # fmt: skip
+        if not any(r[keys[0]] for r in runs):
+            continue
+        figure, axes = panels(f"{title} against env steps, mean ± SD over seeds")
+        for axis, env_id in zip(axes, envs):
+            for config in configs:
+                series = [(np.asarray(r[keys[0]], dtype=np.float64), np.asarray(r[keys[1]], dtype=np.float64))
+                          for r in runs if r["env_id"] == env_id and r["config"] == config and r[keys[0]]]  # fmt: skip
+                if not series:
+                    continue
+                end = min(x[-1] for x, _ in series)
+                grid = np.unique(np.concatenate([x[x <= end] for x, _ in series]))
+                if grid.size > 400:
+                    grid = np.linspace(grid[0], end, 400)
+                curves = np.stack([np.interp(grid, x, y) for x, y in series])
+                axis.plot(grid, curves.mean(0), color=colors[config], marker="o" if grid.size < 30 else None, markersize=3,
+                          label=f"{config} (n={len(series)})")  # fmt: skip
+                axis.fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
+            if keys[1] == "eval_returns":
+                expert_line(axis, env_id)
+            axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
+            axis.legend(fontsize=7)
+        save(figure, name)
+
+    # P_E against alpha, where a configuration family varies alpha
+    by_alpha = [r for r in rows if r["alpha"] is not None]
+    if len({r["alpha"] for r in by_alpha}) > 1:
+        figure, axes = panels("Expert-surpassing rate against α, mean ± SD over seeds")
+        for axis, env_id in zip(axes, envs):
+            points = sorted((r["alpha"], r["expert_surpassing_rate"], r["expert_surpassing_rate_sd"]) for r in by_alpha
+                            if r["env_id"] == env_id and r["alpha"] > 0)  # fmt: skip
+            if points:
+                alphas, means, sds = map(np.array, zip(*points))
+                axis.errorbar(alphas, means, yerr=sds, marker="o", capsize=3)
+            axis.set(title=env_id, xlabel="α", ylabel="P_E (%)", xscale="log", ylim=(0, 100))
+        save(figure, "pe_vs_alpha.png")
+
+    # the ablation: P_E and the normalised return per configuration
+    figure, axes = plt.subplots(2, len(envs), figsize=(max(5.0, 4.5 * len(envs)), 6.4), squeeze=False)
+    figure.suptitle("Configurations compared, mean ± SD over seeds")
+    for column, env_id in enumerate(envs):
+        present = [r for r in rows if r["env_id"] == env_id]
+        for row_index, (key, label) in enumerate((("expert_surpassing_rate", "P_E (%)"), ("normalized_return", "test mean / expert mean"))):
+            axis = axes[row_index][column]
+            axis.bar(range(len(present)), [r[key] for r in present], yerr=[r[f"{key}_sd"] for r in present], capsize=3,
+                     color=[colors[r["config"]] for r in present])  # fmt: skip
+            axis.set_xticks(range(len(present)), [r["config"] for r in present], rotation=30, ha="right", fontsize=7)
+            axis.set(title=env_id if row_index == 0 else "", ylabel=label)
+            if row_index == 0:
+                axis.set_ylim(0, 100)
+    save(figure, "ablation.png")
+    return written
+
+
+def report(args: ReportArgs) -> tuple[list[str], list[str]]:
+    if args.window < 1:
+        raise InputError("--window must be >= 1")
+    runs, skipped = collect_runs(args.runs)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as error:
+        raise InputError(f"--out {args.out}: cannot make the folder ({error.strerror or error})") from None
+    rows = summarize(runs, args.window)
+    written = write_tables(rows, args.out) + plot_report(runs, rows, args.out, args.window)
+    return written, skipped

@@ -1,0 +1,51 @@
+"""GPU correctness by construction, checked on the CPU: every tensor a training script creates is made on
+the run's device, except where the code says why not. (benchmarks/gpu_check.sh runs the scripts on a GPU.)"""
+
+import ast
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FACTORIES = {"zeros", "ones", "full", "empty", "rand", "randn", "randint", "arange", "tensor", "as_tensor", "linspace", "eye"}
+# (function or class, factory): made on the CPU on purpose
+CPU_ON_PURPOSE = {
+    ("ReplayBuffer.sample", "randint"),  # indexes the CPU numpy views; the batch moves to the device after
+    ("score_windows", "arange"),  # the same, for the controller's windows
+    ("learning_progress", "as_tensor"),  # the controller's pure functions: as_tensor keeps its input's device
+    ("imitation_gap", "as_tensor"),
+    ("Actor.__init__", "tensor"),  # registered buffers: the module's .to(device) moves them
+    ("VectorizedLinear.__init__", "empty"),  # parameters, moved the same way
+}
+
+
+def factory_calls(path):
+    tree = ast.parse(open(path).read())
+    found = []
+
+    def visit(node, scope):
+        for child in ast.iter_child_nodes(node):
+            name = scope
+            if isinstance(child, (ast.FunctionDef, ast.ClassDef)):
+                name = f"{scope}.{child.name}" if scope and not scope.startswith("main") else child.name
+            if isinstance(child, ast.Call) and isinstance(child.func, ast.Attribute) and child.func.attr in FACTORIES:
+                if isinstance(child.func.value, ast.Name) and child.func.value.id == "torch":
+                    found.append((scope, child.func.attr, any(k.arg == "device" for k in child.keywords), child.lineno))
+            visit(child, name)
+
+    visit(tree, "")
+    return found
+
+
+@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "common/experiment.py"])
+def test_every_tensor_is_made_on_the_runs_device(script):
+    calls = factory_calls(os.path.join(ROOT, script))
+    assert calls, "the scan found no factory call at all"
+    stray = [(scope, name, line) for scope, name, on_device, line in calls if not on_device and (scope, name) not in CPU_ON_PURPOSE]
+    assert not stray, f"{script}: tensors made without device=: {stray}"
+
+
+def test_the_scan_finds_a_tensor_made_on_the_cpu(tmp_path):
+    path = tmp_path / "bad.py"
+    path.write_text("import torch\n\ndef main(device):\n    a = torch.zeros(3, device=device)\n    b = torch.zeros(3)\n")
+    assert [(s, n, d) for s, n, d, _ in factory_calls(path)] == [("main", "zeros", True), ("main", "zeros", False)]

@@ -1,0 +1,152 @@
+"""Each formula of docs/algorithm.md at tensor level, against an independent computation."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.distributions import AffineTransform, Normal, TanhTransform, TransformedDistribution
+
+import td3_sac_gail_adaptive as adaptive
+from td3_sac_gail_fixed import Actor, Discriminator, TwinCritic, exploration_reward, gradient_penalty_of, imitation_reward
+
+
+class Spaces:
+    def __init__(self, obs_dim, low, high):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(np.array(low, np.float32), np.array(high, np.float32))
+
+
+def test_the_actors_log_probability_is_the_tanh_affine_gaussians():
+    torch.manual_seed(0)
+    env = Spaces(5, [-2.0, 0.0], [2.0, 1.0])  # scale (2, 0.5), bias (0, 0.5)
+    actor = Actor(env, 16)
+    obs = torch.randn(64, 5)
+    torch.manual_seed(1)
+    actions, log_prob = actor(obs)
+    # the same noise through torch.distributions: u ~ N(mean, std), a = tanh(u) * scale + bias
+    hidden = actor.trunk(obs)
+    mean = actor.mean(hidden)
+    log_std = -5.0 + 0.5 * 7.0 * (torch.tanh(actor.log_std(hidden)) + 1)
+    torch.manual_seed(1)
+    pre_tanh = mean + log_std.exp() * torch.randn_like(mean)
+    squashed = TransformedDistribution(Normal(mean, log_std.exp()), [TanhTransform(), AffineTransform(actor.action_bias, actor.action_scale)])
+    expected = squashed.log_prob(torch.tanh(pre_tanh) * actor.action_scale + actor.action_bias).sum(-1)
+    torch.testing.assert_close(actions, torch.tanh(pre_tanh) * actor.action_scale + actor.action_bias)
+    # TanhTransform's inverse loses precision near |a| = 1, so compare where the samples are not saturated
+    safe = (pre_tanh.abs() < 3).all(-1)
+    assert safe.sum() > 40
+    torch.testing.assert_close(log_prob[safe], expected[safe], rtol=1e-4, atol=1e-4)
+    assert torch.all(actions >= torch.tensor([-2.0, 0.0])) and torch.all(actions <= torch.tensor([2.0, 1.0]))
+
+
+def test_the_deterministic_action_is_tanh_of_the_mean():
+    actor = Actor(Spaces(3, [-1.0], [3.0]), 8)
+    obs = torch.randn(4, 3)
+    expected = torch.tanh(actor.mean(actor.trunk(obs))) * 2.0 + 1.0
+    torch.testing.assert_close(actor.deterministic(obs), expected)
+
+
+def test_the_fused_twin_critic_is_two_plain_mlps():
+    torch.manual_seed(0)
+    env, hidden = Spaces(4, [-1.0, -1.0], [1.0, 1.0]), 8
+    qf = TwinCritic(env, hidden)
+    obs, action = torch.randn(10, 4), torch.rand(10, 2) * 2 - 1
+    for j in range(2):
+        plain = torch.nn.Sequential(torch.nn.Linear(6, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, hidden), torch.nn.ReLU(), torch.nn.Linear(hidden, 1))
+        with torch.no_grad():  # critic j's slice of the fused first layer, and its ensemble member
+            plain[0].weight.copy_(qf.input_layer.weight[j * hidden : (j + 1) * hidden])
+            plain[0].bias.copy_(qf.input_layer.bias[j * hidden : (j + 1) * hidden])
+            plain[2].weight.copy_(qf.hidden_layer.weight[j].T)
+            plain[2].bias.copy_(qf.hidden_layer.bias[j, 0])
+            plain[4].weight.copy_(qf.output_layer.weight[j].T)
+            plain[4].bias.copy_(qf.output_layer.bias[j, 0])
+        torch.testing.assert_close(qf(obs, action)[j], plain(torch.cat([obs, action], -1)).squeeze(-1))
+
+
+def test_the_two_imitation_rewards():
+    logits = torch.tensor([-20.0, -2.0, 0.0, 1.5, 20.0], dtype=torch.float64)
+    d = torch.sigmoid(logits)
+    torch.testing.assert_close(imitation_reward(logits, "gail")[1:4], -torch.log(1 - d)[1:4])  # -log(1 - D)
+    torch.testing.assert_close(imitation_reward(logits, "airl")[1:4], (torch.log(d) - torch.log(1 - d))[1:4])  # log D - log(1 - D)
+    assert torch.isfinite(imitation_reward(logits, "gail")).all() and float(imitation_reward(logits, "gail")[-1]) == pytest.approx(20.0)
+    assert torch.all(imitation_reward(logits, "gail") > 0)  # the survival bonus that absorbing states correct for
+
+
+def test_the_gradient_penalty_on_a_discriminator_whose_gradient_is_known():
+    """D(x) = w . x has gradient w everywhere: GP = (||w|| - 1)^2 at every interpolate."""
+    disc = Discriminator(torch.zeros(4, 3), torch.zeros(4, 1), hidden_dim=2)
+    weights = torch.tensor([[3.0, 0.0, 4.0, 0.0]])  # ||w|| = 5
+    linear = torch.nn.Linear(4, 1, bias=False)
+    with torch.no_grad():
+        linear.weight.copy_(weights)
+    disc.net = linear
+    expert, policy = torch.randn(16, 4), torch.randn(16, 4)
+    assert float(gradient_penalty_of(disc, expert, policy).detach()) == pytest.approx(16.0)
+    with torch.no_grad():
+        linear.weight.copy_(weights / 5)  # a unit gradient: no penalty
+    assert float(gradient_penalty_of(disc, expert, policy).detach()) == pytest.approx(0.0, abs=1e-10)
+
+
+def test_the_discriminator_loss_is_the_sum_of_the_two_bce_means():
+    torch.manual_seed(0)
+    disc = Discriminator(torch.randn(8, 3), torch.randn(8, 1), hidden_dim=4)
+    optimizer = torch.optim.SGD(disc.parameters(), lr=0.0)
+    expert, policy = torch.randn(5, 4), torch.randn(5, 4)
+    with torch.no_grad():
+        logits = disc(torch.cat([expert, policy]))
+    bce = F.binary_cross_entropy_with_logits
+    expected = bce(logits[:5], torch.ones(5)) + bce(logits[5:], torch.zeros(5))
+    loss, _ = adaptive.update_discriminator(disc, optimizer, expert, policy, gp_weight=0.0)
+    loss = loss.detach()
+    assert float(loss) == pytest.approx(float(expected), rel=1e-6)
+    assert float(loss) == pytest.approx(2 * float(bce(logits, torch.cat([torch.ones(5), torch.zeros(5)]))), rel=1e-6)  # not one mean
+
+
+def test_the_exploration_reward_is_standardised_entropy():
+    log_prob = torch.tensor([-1.0, -3.0, 2.0, 0.5])
+    entropy = -log_prob
+    torch.testing.assert_close(exploration_reward(log_prob), (entropy - entropy.mean()) / (entropy.std() + 1e-8))
+    torch.testing.assert_close(exploration_reward(log_prob / 3.0) * 1.0, exploration_reward(log_prob), rtol=1e-5, atol=1e-6)  # per-dim: same
+
+
+class FakeBuffer:
+    """A replay buffer whose transitions say their own position: obs[i] = (i, 0) with the indicator 0."""
+
+    def __init__(self, size, capacity, pos):
+        self.capacity, self.pos, self.device = capacity, pos, "cpu"
+        obs = torch.zeros(capacity, 2)
+        obs[:, 0] = torch.arange(capacity, dtype=torch.float32)
+        self.views = {"obs": obs, "actions": torch.zeros(capacity, 1)}
+
+
+class PositionDiscriminator(torch.nn.Module):
+    """D's logit is the transition's position, so R^I (airl) reads back which transitions were scored."""
+
+    def normalize(self, obs, action):
+        return obs
+
+    def forward(self, inputs):
+        return inputs[:, 0]
+
+
+class ConstantActor(torch.nn.Module):
+    def forward(self, obs):
+        return torch.zeros(obs.shape[0], 1), torch.zeros(obs.shape[0])
+
+
+@pytest.mark.parametrize("pos", [6, 2])  # the second wraps around the ring buffer's end
+def test_score_windows_calls_the_last_k_written_the_newest(pos):
+    rb = FakeBuffer(size=10, capacity=10, pos=pos)
+    recent, previous, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 3, "airl", False, torch.zeros(4, 3))
+    written = [(pos - 6 + i) % 10 for i in range(6)]  # oldest first
+    assert recent.tolist() == written[3:] and previous.tolist() == written[:3]
+
+
+def test_the_controller_scores_with_the_current_weight():
+    rb = FakeBuffer(size=10, capacity=10, pos=6)
+    recent, _, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, 3, "airl", False, torch.zeros(4, 3))
+    assert recent.tolist() == pytest.approx([0.75 * i for i in (3, 4, 5)])  # (1 - w) R^I + w R^E, R^E = 0 here
+    assert not math.isnan(float(recent.sum()))

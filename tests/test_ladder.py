@@ -1,0 +1,64 @@
+"""The diff ladder RL -> GAIL -> adaptive GAIL: each rung adds one idea, and what the rungs share is the
+same code, line for line."""
+
+import ast
+import difflib
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNGS = ("td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py")
+
+
+def source(name):
+    with open(os.path.join(ROOT, name)) as file:
+        return file.read()
+
+
+def changed_lines(old, new):
+    diff = difflib.unified_diff(source(old).splitlines(), source(new).splitlines(), lineterm="", n=0)
+    return [line for line in diff if line[:1] in "+-" and line[:3] not in ("+++", "---")]
+
+
+def definitions(name):
+    """Every top-level function and class of a script, as source text."""
+    text = source(name)
+    return {node.name: ast.get_source_segment(text, node) for node in ast.parse(text).body if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
+
+
+@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "make_env", "check_args", "log_update", "main"])
+def test_what_the_rungs_share_is_defined_in_each(shared):
+    assert all(shared in definitions(name) for name in RUNGS)
+
+
+@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update"])
+def test_the_networks_are_the_same_code_on_every_rung(shared):
+    first, *others = (definitions(name)[shared] for name in RUNGS)
+    assert all(other == first for other in others)
+
+
+def test_the_two_gail_rungs_share_everything_but_the_controller():
+    fixed, adaptive = definitions("td3_sac_gail_fixed.py"), definitions("td3_sac_gail_adaptive.py")
+    for name in set(fixed) - {"Args", "main", "check_args"}:
+        assert fixed[name] == adaptive[name], name
+    assert set(adaptive) - set(fixed) == {"learning_progress", "imitation_gap", "learning_signal", "next_exploration_weight",
+                                          "score_windows", "log_controller"}  # fmt: skip
+
+
+def test_what_gail_adds_to_the_rl_learner():
+    diff = changed_lines("td3_sac.py", "td3_sac_gail_fixed.py")
+    added = "\n".join(line for line in diff if line.startswith("+"))
+    removed = "\n".join(line for line in diff if line.startswith("-"))
+    for gail in ("class Discriminator", "def imitation_reward", "def exploration_reward", "def update_discriminator",
+                 "load_experts_for", "absorbing_transition", "rewards_exploration", "expert_policy_report"):  # fmt: skip
+        assert gail in added, gail
+    # what GAIL takes away: the environment's reward in the buffer and the target, and SAC's alpha tuning
+    for rl in ("b_rewards", "self.rewards", "log_alpha", "autotune"):
+        assert rl in removed, rl
+    assert len(diff) <= 340, len(diff)
+
+
+def test_generate_experts_trains_with_the_rl_rung():
+    text = source("generate_experts.py")
+    assert "td3_sac.main(" in text and "class Actor" not in text and "class TwinCritic" not in text
