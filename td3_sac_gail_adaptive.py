@@ -111,9 +111,9 @@ class Args:
     """w_0, the initial weight of the exploration signal R^E"""
     # the controller
     controller: Literal["gap", "paper"] = "gap"
-    """gap: a stall raises w only while D still tells the policy from the expert [choice]; paper: a stall always does"""
-    gap_threshold: float = 0.5
-    """Gamma*: at D's gap Gamma >= Gamma* the paper's rule applies; below it w is pulled down, fully at Gamma <= 0"""
+    """gap: a stall raises w only while the policy's actions are still far from the expert's [choice]; paper: a stall always does"""
+    gap_threshold: float = 0.75
+    """Gamma*: at an imitation gap Gamma >= Gamma* the paper's rule applies; below it, near the expert, w falls"""
     min_weight: float = 0.0
     """w_min, the lower bound of w"""
     max_weight: float = 0.5
@@ -322,33 +322,31 @@ def learning_progress(recent, previous) -> float:
     return float(((recent / scale).mean() - (previous / scale).mean()) / ((pooled / scale).std(correction=0) + 1e-8 / scale))
 
 
-def imitation_gap(expert_logits, policy_logits) -> float:
-    """Gamma = 2 AUC - 1, how surely D tells the policy's (s, a) from the expert's [choice]. AUC is the
-    chance that an expert pair gets a higher logit than a policy pair (ties count half), so Gamma is
-    1 when D always tells them apart, 0 at chance, and does not depend on D's bias."""
-    expert, policy = (torch.as_tensor(x, dtype=torch.float64).reshape(-1) for x in (expert_logits, policy_logits))
-    if not (expert.numel() and policy.numel() and torch.isfinite(torch.cat([expert, policy])).all()):
-        raise ValueError("imitation_gap needs non-empty, finite expert and policy logits")
-    policy = policy.sort().values
-    below_twice = torch.searchsorted(policy, expert, right=False) + torch.searchsorted(policy, expert, right=True)
-    return 2.0 * float(below_twice.sum()) / (2 * expert.numel() * policy.numel()) - 1.0
+def imitation_gap(policy_actions, expert_actions, action_scale) -> float:
+    """Gamma, how far the deterministic policy acts from the expert at the expert's own states [choice]:
+    the squared error summed over the action dimensions, over the expert's action variance summed the
+    same way (each floored at (0.05 scale)^2, for a dimension the expert keeps constant), i.e. the share
+    of the expert's action variance the policy does not reproduce. 0 is a copy of the expert; 1 is no
+    closer than the expert's mean action."""
+    policy, expert = (torch.as_tensor(x, dtype=torch.float64) for x in (policy_actions, expert_actions))
+    if not (policy.ndim == 2 and policy.shape == expert.shape and policy.numel() and torch.isfinite(torch.cat([policy, expert])).all()):
+        raise ValueError("imitation_gap needs finite (N, |A|) policy and expert actions of one shape, N >= 1")
+    variance = expert.var(0, correction=0).clamp(min=1e-12).maximum((0.05 * torch.as_tensor(action_scale, dtype=torch.float64)) ** 2)
+    return float(((policy - expert) ** 2).mean(0).sum() / variance.sum())
 
 
-def learning_signal(progress: float, target_progress: float, gap: Optional[float] = None, gap_threshold: float = 0.5) -> float:
+def learning_signal(progress: float, target_progress: float, gap: Optional[float] = None, gap_threshold: float = 0.75) -> float:
     """g_t = tanh((p* - g^_t) / p*): > 0 when progress stalls or regresses, < 0 above target (the paper).
-    Given D's gap Gamma [choice]: c g_t - (1 - c) with c = clip(Gamma / Gamma*, 0, 1), so that a stall
-    far from the expert (Gamma >= Gamma*) still raises w, while a policy D can hardly tell from the
-    expert lowers it, however flat its progress."""
+    Given the imitation gap Gamma [choice]: the paper's g_t while the policy is far from the expert
+    (Gamma >= Gamma*), so that a stall there still raises w, and -1 near the expert, so that a stable
+    policy gets more imitation, however flat its progress."""
     signal = math.tanh((target_progress - progress) / target_progress)
-    if gap is None:
-        return signal
-    confidence = min(max(gap / gap_threshold, 0.0), 1.0)
-    return confidence * signal - (1.0 - confidence)
+    return signal if gap is None or gap >= gap_threshold else -1.0
 
 
 def next_exploration_weight(weight: float, progress: float, *, target_progress: float, adaptation_rate: float,
                             max_change: float, min_weight: float, max_weight: float, gap: Optional[float] = None,
-                            gap_threshold: float = 0.5) -> float:  # fmt: skip
+                            gap_threshold: float = 0.75) -> float:  # fmt: skip
     """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max); gap=None is the paper's rule."""
     if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0):
         raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0")
@@ -360,18 +358,16 @@ def next_exploration_weight(weight: float, progress: float, *, target_progress: 
 
 
 @torch.no_grad()
-def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str, on_imitation_scale: bool, expert_inputs):
+def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str, on_imitation_scale: bool):
     """R^A of the newest K transitions and of the K before, both scored now with the current D, actor
     and w_t [choice], so that their difference measures the policy's change, not D's drift or w's own
-    effect. h is standardised over the 2K pooled, so both windows share one scale. Also D's gap
-    Gamma between the expert's pairs and the newest K."""
+    effect. h is standardised over the 2K pooled, so both windows share one scale."""
     idx = torch.arange(rb.pos - 2 * window, rb.pos) % rb.capacity  # oldest first
     obs, actions = (rb.views[key][idx].to(rb.device) for key in ("obs", "actions"))
-    logits = disc(disc.normalize(obs, actions))
-    rewards_imitation = imitation_reward(logits, reward_type)
+    rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), reward_type)
     rewards_exploration = exploration_reward(actor(obs)[1], rewards_imitation if on_imitation_scale else None) * (1.0 - obs[:, -1])
     rewards = (1 - weight) * rewards_imitation + weight * rewards_exploration
-    return rewards[window:], rewards[:window], imitation_gap(disc(expert_inputs), logits[window:])
+    return rewards[window:], rewards[:window]
 
 
 # The update (§3): step 1 here, steps 2-8 in the loop
@@ -571,9 +567,10 @@ def main(args: Args) -> None:
         if global_step - learning_starts >= 2 * adapt_window and (global_step - learning_starts) % adapt_window == 0:
             with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):  # its own noise (§8)
                 torch.manual_seed(derived_seeds(args.seed, "controller", (global_step - learning_starts) // adapt_window)[-1])
-                recent, previous, measured_gap = score_windows(rb, disc, actor, exploration_weight, adapt_window, reward_type,
-                                                               on_imitation_scale, expert_inputs_all)  # fmt: skip
+                recent, previous = score_windows(rb, disc, actor, exploration_weight, adapt_window, reward_type, on_imitation_scale)
             progress = learning_progress(recent, previous)
+            with torch.no_grad():  # Gamma: the deterministic actor at the expert's states against the expert's actions
+                measured_gap = imitation_gap(actor.deterministic(expert_obs), expert_actions, actor.action_scale)
             gap = measured_gap if args.controller == "gap" else None  # the paper's rule ignores it
             exploration_weight = next_exploration_weight(
                 exploration_weight, progress, target_progress=args.target_progress, adaptation_rate=args.adaptation_rate,

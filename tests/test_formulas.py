@@ -140,13 +140,13 @@ class ConstantActor(torch.nn.Module):
 @pytest.mark.parametrize("pos", [6, 2])  # the second wraps around the ring buffer's end
 def test_score_windows_calls_the_last_k_written_the_newest(pos):
     rb = FakeBuffer(size=10, capacity=10, pos=pos)
-    recent, previous, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 3, "airl", False, torch.zeros(4, 3))
+    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 3, "airl", False)
     written = [(pos - 6 + i) % 10 for i in range(6)]  # oldest first
     assert recent.tolist() == written[3:] and previous.tolist() == written[:3]
 
 
 def test_the_controller_scores_with_the_current_weight():
     rb = FakeBuffer(size=10, capacity=10, pos=6)
-    recent, _, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, 3, "airl", False, torch.zeros(4, 3))
+    recent, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, 3, "airl", False)
     assert recent.tolist() == pytest.approx([0.75 * i for i in (3, 4, 5)])  # (1 - w) R^I + w R^E, R^E = 0 here
     assert not math.isnan(float(recent.sum()))

@@ -15,7 +15,7 @@ from common.envs import derived_seeds
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
 from td3_sac_gail_fixed import Discriminator, exploration_reward
 
-DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.5)
+DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.75)
 
 
 # the gap controller (§6)
@@ -34,15 +34,16 @@ def test_the_paper_rule_still_raises_w_on_the_same_flat_signal():
     assert next_exploration_weight(0.1, 0.0, gap=None, **DEFAULTS) == pytest.approx(0.11)
 
 
-def test_the_gap_blends_the_two_rules():
-    paper = math.tanh(1.0)  # a stall
-    assert learning_signal(0.0, 0.1, gap=0.5, gap_threshold=0.5) == pytest.approx(paper)
-    assert learning_signal(0.0, 0.1, gap=0.25, gap_threshold=0.5) == pytest.approx(0.5 * paper - 0.5)
-    assert learning_signal(0.0, 0.1, gap=-0.3, gap_threshold=0.5) == -1.0
-    assert learning_signal(1.0, 0.1, gap=1.0) == pytest.approx(learning_signal(1.0, 0.1))  # fast progress: w falls either way
+def test_the_gap_switches_between_the_two_rules():
+    paper_stall = math.tanh(1.0)
+    assert learning_signal(0.0, 0.1, gap=0.75, gap_threshold=0.75) == pytest.approx(paper_stall)  # far: the paper's rule
+    assert learning_signal(0.0, 0.1, gap=0.7, gap_threshold=0.75) == -1.0  # near: more imitation
+    assert learning_signal(-2.0, 0.1, gap=0.1, gap_threshold=0.75) == -1.0  # near, even when it regresses
+    assert learning_signal(1.0, 0.1, gap=2.0) == pytest.approx(learning_signal(1.0, 0.1))  # fast progress: w falls either way
+    assert learning_signal(0.0, 0.1, gap=None) == pytest.approx(paper_stall)
 
 
-@pytest.mark.parametrize("gap", [-1.0, 0.0, 0.2, 0.5, 1.0])
+@pytest.mark.parametrize("gap", [0.0, 0.2, 0.75, 1.0, 3.0])
 @pytest.mark.parametrize("progress", [-3.0, -0.1, 0.0, 0.1, 3.0])
 @pytest.mark.parametrize("weight", [0.0, 0.005, 0.25, 0.5])
 def test_the_bounds_hold_with_a_gap(weight, progress, gap):
@@ -57,26 +58,26 @@ def test_a_gap_it_cannot_use_is_rejected(bad):
 
 
 def test_imitation_gap_by_hand():
-    assert imitation_gap([3.0, 4.0], [1.0, 2.0]) == 1.0  # always told apart
-    assert imitation_gap([1.0, 2.0], [3.0, 4.0]) == -1.0
-    assert imitation_gap([1.0, 3.0], [2.0]) == 0.0  # AUC 1/2
-    assert imitation_gap([2.0], [2.0, 2.0]) == 0.0  # ties count half
-    assert imitation_gap([2.0, 5.0], [1.0, 3.0, 4.0]) == pytest.approx(2 * (4 / 6) - 1)
+    expert = np.array([[1.0, 2.0], [-1.0, -2.0]])  # action variances 1 and 4
+    assert imitation_gap(expert, expert, [1.0, 1.0]) == 0.0  # a copy of the expert
+    assert imitation_gap(np.zeros((2, 2)), expert, [1.0, 1.0]) == pytest.approx(1.0)  # the expert's mean action
+    assert imitation_gap([[1.0, 0.0], [-1.0, 0.0]], expert, [1.0, 1.0]) == pytest.approx(0.8)  # 4 of the 5 missed
+    # a dimension the expert keeps constant: its variance is floored at (0.05 scale)^2 = 0.0025
+    assert imitation_gap([[0.55], [0.45]], [[0.5], [0.5]], [1.0]) == pytest.approx(1.0)
 
 
-def test_imitation_gap_ignores_the_bias_and_the_scale_of_the_logits():
+def test_imitation_gap_does_not_depend_on_the_action_units():
     rng = np.random.default_rng(0)
-    expert, policy = rng.normal(1.0, 1.0, 500), rng.normal(0.0, 1.0, 300)
-    assert imitation_gap(expert * 3 - 7, policy * 3 - 7) == pytest.approx(imitation_gap(expert, policy))
-    # two unit normals one SD apart: AUC = Phi(1 / sqrt 2) = 0.760
-    assert imitation_gap(expert, policy) == pytest.approx(2 * 0.760 - 1, abs=0.06)
-    assert abs(imitation_gap(rng.normal(0, 1, 2000), rng.normal(0, 1, 2000))) < 0.06  # the same behaviour
+    expert, policy = rng.normal(0, 1, (500, 3)), rng.normal(0, 1, (500, 3))
+    scale = np.array([1.0, 2.0, 0.5])
+    assert imitation_gap(policy * 10, expert * 10, scale * 10) == pytest.approx(imitation_gap(policy, expert, scale))
+    assert imitation_gap(policy, expert, scale) == pytest.approx(2.0, rel=0.15)  # independent draws: twice the variance
 
 
-@pytest.mark.parametrize("expert, policy", [([], [1.0]), ([1.0], []), ([np.nan], [1.0])])
-def test_imitation_gap_rejects_empty_or_non_finite_logits(expert, policy):
+@pytest.mark.parametrize("policy, expert", [([[1.0]], [[1.0, 2.0]]), (np.zeros((0, 2)), np.zeros((0, 2))), ([[np.nan]], [[1.0]]), ([1.0], [1.0])])
+def test_imitation_gap_rejects_actions_it_cannot_compare(policy, expert):
     with pytest.raises(ValueError):
-        imitation_gap(np.array(expert), np.array(policy))
+        imitation_gap(np.array(policy), np.array(expert), [1.0])
 
 
 # R^E (§3, step 4)
