@@ -377,6 +377,7 @@ def main(args: Args):
     if global_step != last_checkpoint_step or checkpoint is None:
         save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
     experiment.catch_stop_signals(False)
+    console.close()
     logs.close()
     env.close()
     save_torch({"actor": actor.state_dict(), "qf": qf.state_dict(), "args": asdict(args)}, os.path.join(run_dir, "model.pt"), "the model")

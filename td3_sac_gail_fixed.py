@@ -45,7 +45,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     expert_path: Optional[str] = None
-    """the experts .npz (default: experts/<env-id>.npz here, else beside this script)"""
+    """the experts .npz; unset: experts/<env-id>.npz in this folder, else the one shipped beside the scripts"""
     total_timesteps: int = 1_000_000
     """total environment steps"""
     total_episodes: int = 0
@@ -507,6 +507,7 @@ def main(args: Args) -> None:
     if global_step != last_checkpoint_step or checkpoint is None:
         save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
     experiment.catch_stop_signals(False)
+    console.close()
     logs.close()
     env.close()
     save_torch({"actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),

@@ -14,6 +14,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def main() -> None:
+    import argparse
+
+    argparse.ArgumentParser(description="Print the README's table of shipped experts (markdown), from experts/*.json.").parse_args()
     print("| environment | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts | expert policy's test: mean ± SD, P_E (the yardstick) |")
     print("|---|---|---|---|---|---|---|---|")
     for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):

@@ -63,8 +63,8 @@ class Args:
     """test episodes per run"""
     extra: str = ""
     """flags added to every run, in one string"""
-    experts_dir: str = os.path.join(ROOT, "experts")
-    """where experts/<env-id>.npz are"""
+    experts_dir: Optional[str] = None
+    """where <env-id>.npz are; unset: the experts/ folder shipped beside the scripts"""
     results: str = "results/sweep"
     """the results folder: one sub-folder per job"""
     workers: int = 2
@@ -124,7 +124,7 @@ def make_jobs(args: Args) -> list[Job]:
         budget += ["--total-episodes", str(args.total_episodes)]
     jobs = []
     for env_id in args.envs:
-        expert_path = os.path.abspath(os.path.join(args.experts_dir, f"{env_id}.npz"))
+        expert_path = os.path.abspath(os.path.join(args.experts_dir or os.path.join(ROOT, "experts"), f"{env_id}.npz"))
         for name, (script, flags) in resolve_configs(args).items():
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 folder = os.path.abspath(os.path.join(args.results, env_id, name, f"seed_{seed}"))

@@ -243,21 +243,36 @@ class NaNGuard:
 
 
 class Progress:
-    """A line every 10 s: step / total, steps/s, episodes, the last return and the time left."""
+    """Progress with a total: a tqdm bar (step / total, steps/s, time left) when the output is a terminal,
+    and otherwise, as in logs, a plain line every 10 s with the same facts."""
 
     def __init__(self, total: int, step: int, label: str = ""):
         self.total, self.label = total, label
         self.last_time, self.last_step, self.start_time, self.start_step = time.time(), step, time.time(), step
+        self.bar = None
+        if sys.stdout.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total or None, initial=step, unit="step", desc=label.strip() or None, dynamic_ncols=True)
+        self.every = 1.0 if self.bar is not None else 10.0
 
     def due(self) -> bool:
-        return time.time() - self.last_time >= 10
+        return time.time() - self.last_time >= self.every
 
     def __call__(self, step: int, text: str) -> None:
         now = time.time()
-        sps = (step - self.last_step) / (now - self.last_time)
-        average = (step - self.start_step) / max(now - self.start_time, 1e-9)
-        left = (self.total - step) / average if average > 0 and self.total > 0 else math.nan
-        eta = "-" if not math.isfinite(left) else time.strftime("%H:%M:%S", time.gmtime(max(left, 0)))
-        total = f"/{self.total}" if self.total > 0 else ""
-        print(f"{self.label}step {step}{total} | {sps:.0f} steps/s | {text} | left {eta}", flush=True)
+        if self.bar is not None:
+            self.bar.update(step - self.bar.n)
+            self.bar.set_postfix_str(text, refresh=True)
+        else:
+            sps = (step - self.last_step) / (now - self.last_time)
+            average = (step - self.start_step) / max(now - self.start_time, 1e-9)
+            left = (self.total - step) / average if average > 0 and self.total > 0 else math.nan
+            eta = "-" if not math.isfinite(left) else time.strftime("%H:%M:%S", time.gmtime(max(left, 0)))
+            total = f"/{self.total}" if self.total > 0 else ""
+            print(f"{self.label}step {step}{total} | {sps:.0f} steps/s | {text} | left {eta}", flush=True)
         self.last_time, self.last_step = now, step
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
