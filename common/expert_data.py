@@ -27,10 +27,32 @@ EXPERT_KEYS = (
 )
 
 
+OTHER_TOOLS_KEYS = ("rewards", "terminals", "timeouts", "truncations")  # per-step arrays other tools write
+
+
 def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
-    """Fill in episode_starts, episode_lengths or episode_returns where the others determine them."""
+    """Fill in what the field's other conventions determine:
+    - `episode_starts` as a per-step boolean mask (Stable-Baselines3) becomes the start indices;
+    - per-step ends, Minari's `terminations`/`truncations` or D4RL's `terminals`/`timeouts`, give the
+      episode boundaries (and D4RL's `terminals` the terminations);
+    - `episode_starts` and `episode_lengths` give each other;
+    - per-step `rewards` give `episode_returns`."""
     observations = raw.get("observations")
     num_transitions = observations.shape[0] if observations is not None and observations.ndim > 0 else None
+    if "terminations" not in raw and "terminals" in raw:
+        raw["terminations"] = raw["terminals"]
+    starts = raw.get("episode_starts")
+    if starts is not None and num_transitions and starts.reshape(-1).shape[0] == num_transitions > 1:
+        mask = starts.reshape(-1)
+        if mask.dtype == np.bool_ or (np.isin(mask, (0, 1)).all() and mask[0] == 1):  # index arrays start at 0
+            raw["episode_starts"] = np.flatnonzero(mask)  # a per-step mask (SB3): True where an episode starts
+    if "episode_starts" not in raw and "episode_lengths" not in raw and num_transitions:
+        ends = [raw[key].reshape(-1) for key in ("terminations", "truncations", "terminals", "timeouts") if key in raw]
+        if "truncations" in raw or "timeouts" in raw:  # terminations alone cannot tell where a truncated episode ends
+            if any(end.shape[0] != num_transitions for end in ends):
+                raise InputError(f"{path}: per-step terminations/truncations do not fit the {num_transitions} transitions")
+            done = np.logical_or.reduce([end.astype(bool) for end in ends])
+            raw["episode_starts"] = np.concatenate([[0], np.flatnonzero(done[:-1]) + 1])  # a last unfinished episode counts too
     if "episode_starts" not in raw and "episode_lengths" in raw:
         raw["episode_starts"] = np.concatenate([[0], np.cumsum(raw["episode_lengths"].reshape(-1))[:-1]])
     if "episode_lengths" not in raw and "episode_starts" in raw and num_transitions is not None:
@@ -57,7 +79,7 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
         raise InputError(f"{path}: experts file not found")
     try:
         with np.load(path, allow_pickle=False) as npz:
-            raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, "rewards") if key in npz.files}
+            raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, *OTHER_TOOLS_KEYS) if key in npz.files}
     except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
         raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
     for key, value in raw.items():
@@ -65,6 +87,9 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
             raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
     derive_episode_arrays(path, raw)
     missing = [key for key in EXPERT_KEYS if key not in raw]
+    if "episode_starts" in missing or "episode_lengths" in missing:
+        raise InputError(f"{path}: experts file has no episode boundaries: give episode_starts or episode_lengths, or per-step "
+                         f"terminations and truncations (D4RL: terminals and timeouts)")  # fmt: skip
     if missing:
         raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
     data = {

@@ -164,3 +164,44 @@ def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_pa
     (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
     result = run_script(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts, check=False)
     assert_input_error(result, "checkpoint.pt", "evaluate its model.pt")
+
+
+# experts files in the field's other conventions
+
+
+def transitions(n=5, obs_dim=8, act_dim=2):
+    rng = np.random.default_rng(0)
+    return {"observations": rng.normal(size=(n, obs_dim)), "actions": rng.uniform(-1, 1, (n, act_dim)), "next_observations": rng.normal(size=(n, obs_dim))}
+
+
+def test_an_sb3_style_boolean_episode_starts_mask(tmp_path):
+    path = tmp_path / "sb3.npz"
+    np.savez(path, **transitions(), terminations=np.array([0, 0, 1, 0, 0]), episode_starts=np.array([True, False, False, True, False]),
+             rewards=np.array([1.0, 1.0, 1.0, 2.0, 2.0]))  # fmt: skip
+    data = load_experts(str(path), 8, 2)
+    assert data["episode_starts"].tolist() == [0, 3] and data["episode_lengths"].tolist() == [3, 2]
+    assert data["episode_returns"].tolist() == [3.0, 4.0]
+
+
+def test_d4rl_style_terminals_and_timeouts(tmp_path):
+    path = tmp_path / "d4rl.npz"
+    np.savez(path, **transitions(6), terminals=np.array([0, 1, 0, 0, 0, 0]), timeouts=np.array([0, 0, 0, 0, 1, 0]),
+             rewards=np.arange(6.0))  # fmt: skip
+    data = load_experts(str(path), 8, 2)
+    # ends after step 1 (terminal) and step 4 (timeout); the last step starts an unfinished third episode
+    assert data["episode_starts"].tolist() == [0, 2, 5] and data["episode_lengths"].tolist() == [2, 3, 1]
+    assert data["terminations"].tolist() == [0, 1, 0, 0, 0, 0] and data["episode_returns"].tolist() == [1.0, 9.0, 5.0]
+
+
+def test_minari_style_terminations_and_truncations(tmp_path):
+    path = tmp_path / "flat_minari.npz"
+    np.savez(path, **transitions(), terminations=np.array([0, 0, 1, 0, 0]), truncations=np.array([0, 0, 0, 0, 1]), rewards=np.ones(5))
+    data = load_experts(str(path), 8, 2)
+    assert data["episode_starts"].tolist() == [0, 3] and data["episode_returns"].tolist() == [3.0, 2.0]
+
+
+def test_a_dataset_without_episode_boundaries_gets_one_line(tmp_path):
+    path = tmp_path / "no_boundaries.npz"
+    np.savez(path, **transitions(), terminations=np.zeros(5), rewards=np.ones(5))
+    with pytest.raises(InputError, match="no episode boundaries: give episode_starts or episode_lengths, or per-step terminations and truncations"):
+        load_experts(str(path), 8, 2)
