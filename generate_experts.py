@@ -18,6 +18,7 @@ import signal
 import sys
 import time
 from dataclasses import asdict, dataclass, fields
+from typing import Optional
 
 import gymnasium as gym
 import numpy as np
@@ -26,7 +27,7 @@ import tyro
 
 import td3_sac
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import save_experts
+from common.expert_data import import_minari, minari_root, save_experts, save_minari
 from common.experiment import Interrupted
 from common.files import InputError, fail, save_npz, save_torch
 
@@ -90,7 +91,9 @@ class Args:
     output_dir: str = "experts"
     """where <env-id>.npz, <env-id>.json and <env-id>/model.pt are written"""
     overwrite: bool = False
-    """replace an existing experts file"""
+    """replace an existing experts file (and Minari dataset)"""
+    minari_dataset_id: Optional[str] = None
+    """also write the dataset as this local Minari dataset (e.g. hopper/td3-sac-expert-v0), with the json's provenance"""
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -133,7 +136,7 @@ def rollout(actor, env_id: str, seed: int, episodes: int) -> dict[str, np.ndarra
     """`episodes` episodes of a = tanh(mean(s)), reset with the seeds of the seed's rollout stream [choice]:
     apart from training and from the test protocol."""
     env, device = td3_sac.make_env(env_id), next(actor.parameters()).device
-    columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations")}
+    columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations", "rewards")}
     returns, lengths = [], []
     for episode_seed in derived_seeds(seed, "rollout", episodes):
         obs, _ = env.reset(seed=episode_seed)
@@ -141,7 +144,7 @@ def rollout(actor, env_id: str, seed: int, episodes: int) -> dict[str, np.ndarra
         while not done:
             action = actor.deterministic(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
             next_obs, reward, terminated, truncated, _ = env.step(action)
-            for key, value in zip(columns, (obs, action, next_obs, terminated)):
+            for key, value in zip(columns, (obs, action, next_obs, terminated, reward)):
                 columns[key].append(value)
             episode_return, length, obs = episode_return + float(reward), length + 1, next_obs
             done = terminated or truncated
@@ -150,6 +153,7 @@ def rollout(actor, env_id: str, seed: int, episodes: int) -> dict[str, np.ndarra
     env.close()
     data = {key: np.asarray(value, dtype=np.float32) for key, value in columns.items()}
     data["terminations"] = data["terminations"].astype(bool)
+    data["rewards"] = np.asarray(columns["rewards"], dtype=np.float64)  # per step: optional in the contract, needed by Minari
     data["episode_returns"] = np.asarray(returns, dtype=np.float64)
     data["episode_lengths"] = np.asarray(lengths, dtype=np.int64)
     data["episode_starts"] = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
@@ -160,7 +164,8 @@ def select_top_episodes(rollouts: dict[int, dict[str, np.ndarray]], k: int):
     """The k highest-return episodes across all seeds (ties: lower seed, then earlier episode)."""
     candidates = [(-float(r), seed, i) for seed, data in rollouts.items() for i, r in enumerate(data["episode_returns"])]
     chosen = sorted(candidates)[:k]
-    columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations")}
+    columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations", "rewards")}
+    columns = {key: value for key, value in columns.items() if all(key in data for data in rollouts.values())}
     returns, lengths, sources = [], [], []
     for _, seed, i in chosen:
         data = rollouts[seed]
@@ -282,6 +287,10 @@ def main(args: Args) -> None:
     for path in (npz_path, json_path):
         if os.path.exists(path) and not args.overwrite:
             raise InputError(f"{path}: experts file exists; pass --overwrite to replace it")
+    if args.minari_dataset_id:  # before any training: the package, and an id that is free or may be replaced
+        minari = import_minari(f"--minari-dataset-id {args.minari_dataset_id}")
+        if args.minari_dataset_id in minari.list_local_datasets() and not args.overwrite:
+            raise InputError(f"--minari-dataset-id {args.minari_dataset_id}: that dataset exists in {minari_root()}; pass --overwrite to replace it")
 
     seeds = [args.seed + i for i in range(args.num_seeds)]
     started = time.time()
@@ -322,7 +331,7 @@ def main(args: Args) -> None:
     save_torch(best, os.path.join(args.output_dir, args.env_id, "model.pt"), "the model")
     import mujoco
 
-    save_experts(args.output_dir, args.env_id, dataset, {
+    meta = {
         "env_id": args.env_id,
         "versions": {"gymnasium": gym.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__},
         "seeds": seeds,
@@ -340,7 +349,13 @@ def main(args: Args) -> None:
         "command": shlex.join([sys.executable.split("/")[-1], *sys.argv]),
         "wall_time_s": time.time() - started,
         "args": asdict(args),
-    })  # fmt: skip
+    }  # fmt: skip
+    save_experts(args.output_dir, args.env_id, dataset, meta)
+    if args.minari_dataset_id:
+        import json
+
+        folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)
+        print(f"Minari dataset {args.minari_dataset_id}: {folder}")
     print(f"{npz_path}: {len(selected_returns)} episodes, {dataset['observations'].shape[0]} transitions, "
           f"R_e = {selected_returns.mean():.1f} +- {selected_returns.std():.1f} (best seed {best_seed})")  # fmt: skip
 

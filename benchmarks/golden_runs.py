@@ -25,6 +25,9 @@ from typing import Optional
 import numpy as np
 import tyro
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from common.expert_data import EXPERT_KEYS  # noqa: E402
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUDGET = ("--seed", "1", "--total-timesteps", "20000", "--torch-threads", "1", "--no-cuda")
 GAIL = ("--eval-every", "10000", "--eval-every-episodes", "5", "--eval-episodes", "10", "--absorbing-states",
@@ -59,7 +62,7 @@ def hashes_of(name: str, folder: str) -> dict[str, str]:
     if name.startswith("experts"):
         (seed_csv,) = glob.glob(os.path.join(folder, "runs", "experts", "*", "seed_1", "episodes.csv"))
         with np.load(glob.glob(os.path.join(folder, "experts_out", "*.npz"))[0]) as npz:
-            arrays = hashlib.sha256(b"".join(npz[key].tobytes() for key in sorted(npz.files))).hexdigest()
+            arrays = hashlib.sha256(b"".join(npz[key].tobytes() for key in sorted(EXPERT_KEYS))).hexdigest()
         return {"episodes.csv": sha256(seed_csv), "experts arrays": arrays}
     (run_dir,) = glob.glob(os.path.join(folder, "runs", "*"))
     with open(os.path.join(run_dir, "eval.json")) as file:

@@ -85,6 +85,12 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     for key, value in raw.items():
         if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
             raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
+    return check_experts(path, raw, obs_dim, act_dim, env_id)
+
+
+def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] = None, act_dim: Optional[int] = None,
+                  env_id: Optional[str] = None) -> dict[str, np.ndarray]:  # fmt: skip
+    """The contract's arrays from raw ones, derived where other conventions give them, converted and checked."""
     derive_episode_arrays(path, raw)
     missing = [key for key in EXPERT_KEYS if key not in raw]
     if "episode_starts" in missing or "episode_lengths" in missing:
@@ -180,13 +186,13 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
 
 
 def save_experts(output_dir: str, env_id: str, dataset: dict[str, np.ndarray], meta: dict) -> tuple[str, str]:
-    """Write `<output_dir>/<env_id>.npz` (the arrays of EXPERT_KEYS) and its `.json` sidecar (`meta`,
+    """Write `<output_dir>/<env_id>.npz` (the arrays of EXPERT_KEYS, and per-step `rewards` when given) and its `.json` sidecar (`meta`,
     which must hold env_id and expert_mean_return), each atomically. Returns both paths."""
     missing = [key for key in EXPERT_KEYS if key not in dataset]
     if missing or meta.get("env_id") != env_id or "expert_mean_return" not in meta:
         raise ValueError(f"save_experts: the dataset lacks {missing} or the json its env_id / expert_mean_return")
     npz_path, json_path = (os.path.join(output_dir, f"{env_id}.{ext}") for ext in ("npz", "json"))
-    save_npz(npz_path, {key: dataset[key] for key in EXPERT_KEYS}, compressed=True)
+    save_npz(npz_path, {key: dataset[key] for key in (*EXPERT_KEYS, "rewards") if key in dataset}, compressed=True)
     write_json_atomic(json_path, meta)
     return npz_path, json_path
 
@@ -202,8 +208,86 @@ def default_expert_path(env_id: str) -> str:
     return shipped if not os.path.exists(here) and os.path.exists(shipped) else here
 
 
+MINARI_INSTALL = "pip install -r requirements-extras.txt -c constraints.txt"
+
+
+def import_minari(flag: str):
+    try:
+        import minari
+    except ImportError:
+        raise InputError(f"{flag}: Minari datasets need the optional minari package: {MINARI_INSTALL}") from None
+    return minari
+
+
+def minari_root() -> str:
+    return os.environ.get("MINARI_DATASETS_PATH", os.path.join(os.path.expanduser("~"), ".minari", "datasets"))
+
+
+def looks_like_minari(expert_path: str) -> bool:
+    """A folder (a Minari dataset's, or its data/ folder), or a name that is no file: a Minari dataset id."""
+    return os.path.isdir(expert_path) or (not os.path.exists(expert_path) and not expert_path.endswith(".npz"))
+
+
+def load_minari_experts(spec: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None):
+    """A local Minari dataset, by its path or by its id in the local Minari root, as the contract's arrays.
+    Each episode's observations (n + 1 of them) give the n transitions' s and s'."""
+    minari = import_minari(f"--expert-path {spec}")
+    try:
+        if os.path.isdir(spec):
+            dataset = minari.MinariDataset(spec if os.path.basename(os.path.normpath(spec)) == "data" else os.path.join(spec, "data"))
+        elif spec in minari.list_local_datasets():
+            dataset = minari.load_dataset(spec)
+        else:
+            raise InputError(f"--expert-path {spec}: no such file, and no Minari dataset of that id in the local root {minari_root()}")
+        episodes = list(dataset.iterate_episodes())
+        dataset_env = dataset.spec.env_spec.id if dataset.spec.env_spec is not None else None
+    except InputError:
+        raise
+    except Exception as error:
+        raise InputError(f"--expert-path {spec}: cannot read the Minari dataset ({type(error).__name__}: {error})") from None
+    if env_id is not None and dataset_env not in (None, env_id):
+        raise InputError(f"--expert-path {spec}: the Minari dataset was recorded on {dataset_env}, not {env_id}")
+    if not episodes or not all(isinstance(e.observations, np.ndarray) and isinstance(e.actions, np.ndarray) for e in episodes):
+        raise InputError(f"--expert-path {spec}: the Minari dataset needs episodes with flat array observations and actions")
+    lengths = np.array([len(e.actions) for e in episodes])
+    raw = {"observations": np.concatenate([e.observations[:-1] for e in episodes]),
+           "next_observations": np.concatenate([e.observations[1:] for e in episodes]),
+           "actions": np.concatenate([e.actions for e in episodes]),
+           "terminations": np.concatenate([np.asarray(e.terminations, dtype=np.float32) for e in episodes]),
+           "episode_returns": np.array([float(np.sum(e.rewards)) for e in episodes]),
+           "episode_lengths": lengths, "episode_starts": np.concatenate([[0], np.cumsum(lengths)[:-1]])}  # fmt: skip
+    return check_experts(spec, raw, obs_dim, act_dim)
+
+
+def save_minari(dataset_id: str, env_id: str, dataset: dict[str, np.ndarray], description: str, overwrite: bool = False) -> str:
+    """The contract's episodes as a local Minari dataset (minari.create_dataset_from_buffers). Returns its path."""
+    minari = import_minari(f"--minari-dataset-id {dataset_id}")
+    from minari.data_collector import EpisodeBuffer
+
+    if dataset_id in minari.list_local_datasets():
+        if not overwrite:
+            raise InputError(f"--minari-dataset-id {dataset_id}: that dataset exists in {minari_root()}; pass --overwrite to replace it")
+        minari.delete_dataset(dataset_id)
+    if "rewards" not in dataset:
+        raise InputError(f"--minari-dataset-id {dataset_id}: the dataset has no per-step rewards, which Minari needs")
+    buffers = []
+    for start, length in zip(dataset["episode_starts"], dataset["episode_lengths"]):
+        steps = slice(int(start), int(start + length))
+        observations = np.concatenate([dataset["observations"][steps], dataset["next_observations"][steps][-1:]])
+        terminations = dataset["terminations"][steps].astype(bool)
+        buffers.append(EpisodeBuffer(observations=observations, actions=dataset["actions"][steps], rewards=list(dataset["rewards"][steps]),
+                                     terminations=list(terminations), truncations=list(~terminations & (np.arange(length) == length - 1)),
+                                     infos={}))  # fmt: skip
+    created = minari.create_dataset_from_buffers(dataset_id, buffer=buffers, env=env_id, algorithm_name="generate_experts.py (TD3-SAC hybrid, top-k)",
+                                                  description=description)  # fmt: skip
+    return os.path.dirname(created.spec.data_path)
+
+
 def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
-    """load_experts for a training script: a missing file gets the generate_experts.py command that makes it."""
+    """load_experts for a training script: a Minari dataset by path or id, or an npz; a missing file gets
+    the generate_experts.py command that makes it."""
+    if looks_like_minari(expert_path) and not expert_path.startswith("experts" + os.sep):
+        return load_minari_experts(expert_path, obs_dim, act_dim, env_id)
     if not os.path.exists(expert_path):
         folder = os.path.dirname(expert_path) or "."
         command = f"python generate_experts.py --env-id {env_id}"
