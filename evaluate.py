@@ -102,9 +102,16 @@ def normalized_return(mean_return: float, expert_mean_return: float) -> float:
 # Test protocol: N deterministic episodes on environments seeded apart from training.
 # ---------------------------------------------------------------------------------------------------
 
-def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100) -> list[float]:
-    """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream."""
-    env = make_checked_env(env_id)
+def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100,
+                      video_folder: Optional[str] = None, video_prefix: str = "test") -> list[float]:  # fmt: skip
+    """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream. With
+    `video_folder`, the first episode is also recorded there (gymnasium's RecordVideo); rendering does not
+    change the returns."""
+    env = make_checked_env(env_id, **({"render_mode": "rgb_array"} if video_folder else {}))
+    if video_folder:
+        import gymnasium as gym
+
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda index: index == 0, name_prefix=video_prefix, disable_logger=True)
     returns = []
     for episode_seed in derived_seeds(seed, "test", episodes):
         obs, _ = env.reset(seed=episode_seed)

@@ -58,6 +58,14 @@ class Args:
     """torch threads (0: torch's own; sweeps use 1 per worker)"""
     cuda: bool = True
     """use a GPU when one is present"""
+    track: bool = False
+    """send the run to Weights & Biases (the tensorboard scalars, synced, and the config), as CleanRL does"""
+    wandb_project_name: str = "adaptive-td3-sac-gail"
+    """the W&B project"""
+    wandb_entity: Optional[str] = None
+    """the W&B entity (team); unset: your default"""
+    capture_video: bool = False
+    """record the first episode of each test into runs/<run_name>/videos/ (headless: MUJOCO_GL=egl unless set)"""
     # the method
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
@@ -218,9 +226,11 @@ def main(args: Args):
     """Train; returns the actor and the training wall time in seconds, summed over resumed segments."""
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
     check_args(args)
+    video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
+    video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
     device = experiment.seed_and_pick_device(args.seed, args.torch_threads, args.cuda)
     env.action_space.seed(args.seed)
@@ -354,7 +364,8 @@ def main(args: Args):
                 log_update(writer, global_step, sps, qf_loss, q_values, actor_loss, alpha)
 
         if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
-            log_test(writer, logs, global_step, evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes))
+            log_test(writer, logs, global_step, evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
+                                                                 video_folder=video_folder, video_prefix=f"step{global_step}"))
 
         if terminated or truncated:
             episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
@@ -384,7 +395,7 @@ def main(args: Args):
 
     # evaluation: the shared test protocol of evaluate.py, on the environment's return
     if args.eval_episodes > 0:
-        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes)
+        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, video_folder=video_folder, video_prefix="final")
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, "mean_return": float(np.mean(returns)),
                   "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns), "returns": [float(r) for r in returns],
                   "convergence_episode": evaluate.convergence_episode(training_returns)}  # fmt: skip
@@ -419,7 +430,7 @@ def log_test(writer, logs, step, returns) -> None:
 
 
 RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
-                    "torch_threads", "cuda")  # fmt: skip
+                    "torch_threads", "cuda", "track", "wandb_project_name", "wandb_entity", "capture_video")  # fmt: skip
 
 
 def check_args(args: Args) -> None:

@@ -60,6 +60,14 @@ class Args:
     """torch threads (0: torch's own; sweeps use 1 per worker)"""
     cuda: bool = True
     """use a GPU when one is present"""
+    track: bool = False
+    """send the run to Weights & Biases (the tensorboard scalars, synced, and the config), as CleanRL does"""
+    wandb_project_name: str = "adaptive-td3-sac-gail"
+    """the W&B project"""
+    wandb_entity: Optional[str] = None
+    """the W&B entity (team); unset: your default"""
+    capture_video: bool = False
+    """record the first episode of each test into runs/<run_name>/videos/ (headless: MUJOCO_GL=egl unless set)"""
     # the method
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
@@ -313,10 +321,12 @@ def main(args: Args) -> None:
         args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
     args.expert_path = args.expert_path or default_expert_path(args.env_id)
     check_args(args)
+    video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim)  # s without the indicator
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
+    video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
     device = experiment.seed_and_pick_device(args.seed, args.torch_threads, args.cuda)
     env.action_space.seed(args.seed)
@@ -483,7 +493,8 @@ def main(args: Args) -> None:
                            rewards_exploration, rewards, exploration_weight)  # fmt: skip
 
         if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
-            test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes), expert_mean_return)
+            test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
+                                                                 video_folder=video_folder, video_prefix=f"step{global_step}"), expert_mean_return)
             log_test(writer, logs, global_step, test, exploration_weight)
 
         if terminated or truncated:
@@ -516,7 +527,7 @@ def main(args: Args) -> None:
 
     # evaluation: the shared test protocol of evaluate.py
     if args.eval_episodes > 0:
-        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes)
+        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, video_folder=video_folder, video_prefix="final")
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
         report["convergence_episode"] = evaluate.convergence_episode(training_returns)
         report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick
@@ -558,7 +569,7 @@ def log_test(writer, logs, step, test, exploration_weight) -> None:
 
 
 RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
-                    "torch_threads", "cuda")  # fmt: skip
+                    "torch_threads", "cuda", "track", "wandb_project_name", "wandb_entity", "capture_video")  # fmt: skip
 
 
 def check_args(args: Args) -> None:

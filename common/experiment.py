@@ -107,6 +107,8 @@ def open_run(args, checkpoint: Optional[dict]):
     """runs/<env_id>__<exp_name>__<seed>__<unix_time>/ for a new run, or the resumed run's folder, with
     its config.json (rewritten: a resumed run's schedule may have changed) and a SummaryWriter that
     drops the events logged after the checkpoint. Returns (run_dir, run_name, writer)."""
+    if getattr(args, "track", False):
+        import_wandb()  # before the folder exists: a missing package leaves nothing behind
     if checkpoint is None:
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
         run_dir = getattr(args, "run_dir", None) or os.path.join("runs", run_name)
@@ -115,10 +117,63 @@ def open_run(args, checkpoint: Optional[dict]):
         run_dir = args.resume.rstrip("/")
         run_name = os.path.basename(run_dir)
     write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
+    if getattr(args, "track", False):  # before the writer: W&B patches tensorboard to sync it
+        start_tracking(args, run_name, run_dir)
     writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)
     if checkpoint is None:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
     return run_dir, run_name, writer
+
+
+EXTRAS_INSTALL = "pip install -r requirements-extras.txt -c constraints.txt"
+
+
+def check_video(env_id: str, capture_video: bool) -> bool:
+    """--capture-video: moviepy and a renderer that works here, headless included (MUJOCO_GL=egl unless
+    set), or one line saying what is missing."""
+    if not capture_video:
+        return False
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import moviepy  # noqa: F401 (gymnasium's RecordVideo writes with it)
+    except ImportError:
+        raise InputError(f"--capture-video: writing videos needs the optional moviepy package: {EXTRAS_INSTALL}") from None
+    import gymnasium as gym
+
+    from common.envs import make_checked_env
+
+    try:
+        env = gym.make(env_id, render_mode="rgb_array")
+        env.reset(seed=0)
+        frame = env.render()
+        env.close()
+    except gym.error.Error:  # not the renderer: the env id itself
+        make_checked_env(env_id).close()
+        raise
+    except Exception as error:  # a GL backend that cannot start fails at the env's import or its first frame
+        raise InputError(f"--capture-video: no working renderer for {env_id} (MUJOCO_GL={os.environ['MUJOCO_GL']}: {type(error).__name__}: "
+                         f"{error}); install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL to egl or osmesa") from None  # fmt: skip
+    if frame is None or getattr(frame, "size", 0) == 0:
+        raise InputError(f"--capture-video: {env_id} renders no frame")
+    return True
+
+
+def import_wandb():
+    try:
+        import wandb
+    except ImportError:
+        raise InputError(f"--track: Weights & Biases needs the optional wandb package: {EXTRAS_INSTALL}") from None
+    return wandb
+
+
+def start_tracking(args, run_name: str, run_dir: str) -> None:
+    """--track: a Weights & Biases run that syncs the tensorboard scalars and records the config, as
+    CleanRL does. Its id comes from the run name, so a resumed run continues the same W&B run."""
+    import hashlib
+
+    wandb = import_wandb()
+    wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, name=run_name, id=hashlib.sha1(run_name.encode()).hexdigest()[:16],
+               resume="allow", dir=run_dir, config=asdict(args), sync_tensorboard=True, save_code=True)  # fmt: skip
 
 
 def seed_and_pick_device(seed: int, torch_threads: int, cuda: bool) -> torch.device:
