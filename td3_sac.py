@@ -222,6 +222,13 @@ class ReplayBuffer:
             getattr(self, key)[: self.size] = state[key].numpy()
 
 
+@torch.no_grad()
+def explore(actor, obs, exploration_std, action_low, action_high):
+    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped to the bounds."""
+    action = actor(torch.as_tensor(obs, dtype=torch.float32, device=action_low.device))[0]
+    return (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
+
+
 def main(args: Args):
     """Train; returns the actor and the training wall time in seconds, summed over resumed segments."""
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
@@ -311,12 +318,7 @@ def main(args: Args):
     obs = reset_env()
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
-        if global_step < learning_starts:
-            action = env.action_space.sample()
-        else:
-            with torch.no_grad():
-                action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device))[0]
-                action = (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
+        action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
         next_obs, reward, terminated, truncated, info = env.step(action)
         global_step += 1
         # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
@@ -368,11 +370,8 @@ def main(args: Args):
                                                                  video_folder=video_folder, video_prefix=f"step{global_step}"))
 
         if terminated or truncated:
-            episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
             state["episode"] += 1
-            training_returns.append(episode_return)
-            writer.add_scalar("charts/episodic_return", episode_return, global_step)
-            writer.add_scalar("charts/episodic_length", episode_length, global_step)
+            episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
             logs.episode([state["episode"], global_step, episode_return, episode_length])
             if experiment.stop_requested() or global_step - last_checkpoint_step >= args.checkpoint_every:
                 save_checkpoint()
@@ -410,6 +409,15 @@ def main(args: Args):
 # ---------------------------------------------------------------------------------------------------
 # Logging and input checks: not the method
 # ---------------------------------------------------------------------------------------------------
+
+
+def log_episode(writer, info, step, training_returns) -> tuple[float, int]:
+    """A finished episode's environment return (monitoring only) and length, into the scalars and the list."""
+    episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
+    training_returns.append(episode_return)
+    writer.add_scalar("charts/episodic_return", episode_return, step)
+    writer.add_scalar("charts/episodic_length", episode_length, step)
+    return episode_return, episode_length
 
 
 def log_update(writer, step, sps, qf_loss, q_values, actor_loss, alpha) -> None:

@@ -315,6 +315,27 @@ def update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_
     return loss, logits
 
 
+@torch.no_grad()
+def explore(actor, obs, exploration_std, action_low, action_high):
+    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped to the bounds."""
+    action = actor(torch.as_tensor(obs, dtype=torch.float32, device=action_low.device))[0]
+    return (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
+
+
+def actor_samples(actor, obs, next_obs, with_gradient: bool):
+    """a ~ pi(.|s) and a' ~ pi(.|s') with their log-probabilities. On actor steps the sample at s keeps its
+    gradient, and the backward pass runs over s alone; otherwise one pass over s and s', without gradients."""
+    if with_gradient:
+        actions, log_prob = actor(obs)
+        with torch.no_grad():
+            next_actions, next_log_prob = actor(next_obs)
+        return actions, log_prob, next_actions, next_log_prob
+    with torch.no_grad():
+        actions, log_prob = actor(torch.cat([obs, next_obs]))
+    (actions, next_actions), (log_prob, next_log_prob) = actions.chunk(2), log_prob.chunk(2)
+    return actions, log_prob, next_actions, next_log_prob
+
+
 def main(args: Args) -> None:
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
     if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
@@ -417,12 +438,7 @@ def main(args: Args) -> None:
     obs = reset_env()
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
-        if global_step < learning_starts:
-            action = env.action_space.sample()
-        else:
-            with torch.no_grad():
-                action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device))[0]
-                action = (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
+        action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
         next_obs, _, terminated, truncated, info = env.step(action)
         global_step += 1
         # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
@@ -446,14 +462,7 @@ def main(args: Args) -> None:
             b_obs, b_actions, b_next_obs, b_terminations = rb.sample(batch_size)
             real, next_real = 1.0 - b_obs[:, -1], 1.0 - b_next_obs[:, -1:]  # 0 at s_abs, whose one action is a_abs
             actor_step = global_step % policy_frequency == 0
-            if actor_step:  # gradients at s only, so the actor's backward pass runs over s alone
-                pi_actions, log_prob = actor(b_obs)
-                with torch.no_grad():
-                    next_actions, next_log_prob = actor(b_next_obs)
-            else:  # one pass over s and s'
-                with torch.no_grad():
-                    sampled_actions, sampled_log_prob = actor(torch.cat([b_obs, b_next_obs]))
-                (pi_actions, next_actions), (log_prob, next_log_prob) = sampled_actions.chunk(2), sampled_log_prob.chunk(2)
+            pi_actions, log_prob, next_actions, next_log_prob = actor_samples(actor, b_obs, b_next_obs, actor_step)
             with torch.no_grad():
                 # 3. R^I from the current D at sample time
                 rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
@@ -498,11 +507,8 @@ def main(args: Args) -> None:
             log_test(writer, logs, global_step, test, exploration_weight)
 
         if terminated or truncated:
-            episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
             state["episode"] += 1
-            training_returns.append(episode_return)
-            writer.add_scalar("charts/episodic_return", episode_return, global_step)
-            writer.add_scalar("charts/episodic_length", episode_length, global_step)
+            episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
             logs.episode([state["episode"], global_step, episode_return, episode_length, exploration_weight])
             if experiment.stop_requested() or global_step - last_checkpoint_step >= args.checkpoint_every:
                 save_checkpoint()
@@ -542,6 +548,15 @@ def main(args: Args) -> None:
 # ---------------------------------------------------------------------------------------------------
 # Logging and input checks: not the method
 # ---------------------------------------------------------------------------------------------------
+
+
+def log_episode(writer, info, step, training_returns) -> tuple[float, int]:
+    """A finished episode's environment return (monitoring only) and length, into the scalars and the list."""
+    episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
+    training_returns.append(episode_return)
+    writer.add_scalar("charts/episodic_return", episode_return, step)
+    writer.add_scalar("charts/episodic_length", episode_length, step)
+    return episode_return, episode_length
 
 
 def log_update(writer, step, sps, qf_loss, q_values, actor_loss, disc_loss, disc_logits, batch_size, rewards_imitation,

@@ -1,10 +1,11 @@
 """evaluate.py's test protocol and CLI on a real checkpoint, and its answers to bad experts files."""
 
 import json
+import os
 
 import numpy as np
 import pytest
-from conftest import assert_input_error, run_script
+from conftest import ROOT, assert_input_error, run_script
 
 from evaluate import InputError, load_experts
 
@@ -205,3 +206,16 @@ def test_a_dataset_without_episode_boundaries_gets_one_line(tmp_path):
     np.savez(path, **transitions(), terminations=np.zeros(5), rewards=np.ones(5))
     with pytest.raises(InputError, match="no episode boundaries: give episode_starts or episode_lengths, or per-step terminations and truncations"):
         load_experts(str(path), 8, 2)
+
+
+def test_the_recheck_of_a_shipped_actor_never_writes_over_the_tracked_yardstick(tmp_path):
+    shipped = os.path.join(ROOT, "experts", "LunarLanderContinuous-v3")
+    before = open(os.path.join(shipped, "eval.json"), "rb").read()
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", os.path.join(shipped, "model.pt"),
+                        "--experts", os.path.join(ROOT, "experts", "LunarLanderContinuous-v3.json"), "--episodes", 2)  # fmt: skip
+    assert open(os.path.join(shipped, "eval.json"), "rb").read() == before
+    report = json.loads((tmp_path / "recheck" / "LunarLanderContinuous-v3" / "eval.json").read_text())
+    assert report["episodes"] == 2 and "recheck/LunarLanderContinuous-v3/eval.json" in result.stdout
+    run_script(tmp_path, "evaluate.py", "--checkpoint", os.path.join(shipped, "model.pt"),
+               "--experts", os.path.join(ROOT, "experts", "LunarLanderContinuous-v3.json"), "--episodes", 2, "--out", tmp_path / "named")  # fmt: skip
+    assert json.loads((tmp_path / "named" / "eval.json").read_text())["returns"] == report["returns"]

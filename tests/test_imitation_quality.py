@@ -233,3 +233,21 @@ def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts,
     # measured against another R_e, the yardstick is not this run's
     assert evaluate.expert_policy_report(str(folder / "experts" / f"{LL}.npz"), expert_mean + 5.0) is None
     assert evaluate.expert_policy_report(str(tmp_path / "elsewhere.npz"), expert_mean) is None
+
+
+def test_the_progress_line_has_the_total_and_the_time_left():
+    """Output that is not a terminal (a log) gets plain lines: step / total, steps/s and the time left."""
+    from common.experiment import Progress
+
+    console = Progress(1000, 100, "[x] ")
+    console.last_time -= 10  # as if 10 s had passed since step 100
+    console.start_time -= 10
+    assert console.due() and console.bar is None
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        console(600, "3 episodes")
+    line = out.getvalue().strip()
+    assert line.startswith("[x] step 600/1000 | 50 steps/s | 3 episodes | left 00:00:0")

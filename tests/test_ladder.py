@@ -27,13 +27,14 @@ def definitions(name):
     return {node.name: ast.get_source_segment(text, node) for node in ast.parse(text).body if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
 
 
-@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "make_env", "check_args", "log_update", "main"])
+@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "explore", "make_env", "check_args", "log_update",
+                                    "log_episode", "main"])
 def test_what_the_rungs_share_is_defined_in_each(shared):
     assert all(shared in definitions(name) for name in RUNGS)
 
 
-@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update"])
-def test_the_networks_are_the_same_code_on_every_rung(shared):
+@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "explore", "log_episode"])
+def test_the_networks_and_the_rollout_are_the_same_code_on_every_rung(shared):
     first, *others = (definitions(name)[shared] for name in RUNGS)
     assert all(other == first for other in others)
 
@@ -43,7 +44,7 @@ def test_the_two_gail_rungs_share_everything_but_the_controller():
     for name in set(fixed) - {"Args", "main", "check_args"}:
         assert fixed[name] == adaptive[name], name
     assert set(adaptive) - set(fixed) == {"learning_progress", "imitation_gap", "learning_signal", "next_exploration_weight",
-                                          "score_windows", "log_controller"}  # fmt: skip
+                                          "score_windows", "adapt", "log_controller"}  # fmt: skip
 
 
 def test_what_gail_adds_to_the_rl_learner():
@@ -56,7 +57,7 @@ def test_what_gail_adds_to_the_rl_learner():
     # what GAIL takes away: the environment's reward in the buffer and the target, and SAC's alpha tuning
     for rl in ("b_rewards", "self.rewards", "log_alpha", "autotune"):
         assert rl in removed, rl
-    assert len(diff) <= 340, len(diff)
+    assert len(diff) <= 350, len(diff)
 
 
 def test_generate_experts_trains_with_the_rl_rung():
