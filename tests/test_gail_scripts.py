@@ -185,3 +185,22 @@ def test_a_replay_buffer_too_large_for_memory_is_one_line(tmp_path, tiny_experts
     hopper = tiny_experts("Hopper-v5") / "experts" / "Hopper-v5.npz"
     result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--expert-path", hopper, "--buffer-size", 10**12, check=False)
     assert_input_error(result, "--buffer-size", "does not fit in memory")
+
+
+def test_the_rl_rung_runs_on_its_own(tmp_path):
+    """td3_sac.py, the ladder's first rung, as a user runs it: the env reward, a test on it, a resume."""
+    flags = ("--env-id", "LunarLanderContinuous-v3", "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 32,
+             "--eval-episodes", 2, "--eval-every", 200, "--eval-every-episodes", 1, "--torch-threads", 1)  # fmt: skip
+    run_script(tmp_path, "td3_sac.py", *flags)
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    report = json.loads((run_dir / "eval.json").read_text())
+    assert report["episodes"] == 2 and math.isfinite(report["mean_return"]) and "expert_surpassing_rate" not in report
+    with open(run_dir / "episodes.csv") as file:
+        assert next(csv.reader(file)) == ["episode", "global_step", "return", "length"]
+    with open(run_dir / "evals.csv") as file:
+        assert [row[0] for row in csv.reader(file)][1:] == ["200", "400"]
+    logged = scalars(run_dir)
+    alphas = logged["losses/alpha"]
+    assert all(0 < a < 1 for a in alphas) and len(set(alphas)) > 1  # SAC's tuned alpha moves
+    run_script(tmp_path, "td3_sac.py", "--resume", run_dir, "--total-timesteps", 500)
+    assert torch.load(run_dir / "checkpoint.pt", weights_only=False)["global_step"] == 500
