@@ -242,9 +242,8 @@ class RunLogs:
             if len(episode_rows) != episode + 1 or episode_rows[0] != episode_header:
                 raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
             eval_rows += [row for row in _read_rows(evals_path)[1:] if row[:1] and row[0].isdigit() and int(row[0]) <= step]
-        self.files, self.episodes, self.evals = [], None, None
         self.episode_file, self.episodes = _rewrite(episodes_path, episode_rows)
-        self.files.append(self.episode_file)
+        self.files, self.evals = [self.episode_file], None
         if with_evals:
             self.eval_file, self.evals = _rewrite(evals_path, eval_rows)
             self.files.append(self.eval_file)

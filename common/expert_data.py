@@ -286,7 +286,7 @@ def save_minari(dataset_id: str, env_id: str, dataset: dict[str, np.ndarray], de
 def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
     """load_experts for a training script: a Minari dataset by path or id, or an npz; a missing file gets
     the generate_experts.py command that makes it."""
-    if looks_like_minari(expert_path) and not expert_path.startswith("experts" + os.sep):
+    if looks_like_minari(expert_path):
         return load_minari_experts(expert_path, obs_dim, act_dim, env_id)
     if not os.path.exists(expert_path):
         folder = os.path.dirname(expert_path) or "."

@@ -1,5 +1,6 @@
 """Shared helpers: run a script of the project as a user would, in a scratch folder."""
 
+import csv
 import os
 import subprocess
 import sys
@@ -20,6 +21,17 @@ def run_script(cwd, script, *flags, check=True, timeout=300):
     if check:
         assert result.returncode == 0, f"{script} failed ({result.returncode}):\n{result.stdout}\n{result.stderr}"
     return result
+
+
+def only_run(folder, exp_name):
+    """The one run folder of `exp_name` under folder/runs."""
+    (run_dir,) = (folder / "runs").glob(f"*__{exp_name}__*")
+    return run_dir
+
+
+def csv_rows(path):
+    with open(path) as file:
+        return list(csv.reader(file))
 
 
 def assert_input_error(result, *words):

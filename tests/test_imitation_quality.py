@@ -1,7 +1,6 @@
 """The imitation-quality pieces of docs/algorithm.md on constructed inputs: the gap controller, R^E on R^I's scale,
 absorbing states at a termination and at a truncation, and the seed streams."""
 
-import csv
 import json
 import math
 import os
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import ROOT, run_script
+from conftest import ROOT, csv_rows, only_run, run_script
 from common.envs import derived_seeds
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
 from td3_sac_gail_fixed import Discriminator, exploration_reward
@@ -165,25 +164,15 @@ LL = "LunarLanderContinuous-v3"
 RUN = ("--env-id", LL, "--total-timesteps", 600, "--learning-starts", 200, "--batch-size", 32, "--eval-episodes", 2, "--torch-threads", 1)
 
 
-def rows_of(path):
-    with open(path) as file:
-        return list(csv.reader(file))
-
-
-def only_run(folder, exp_name):
-    (run_dir,) = (folder / "runs").glob(f"*__{exp_name}__*")
-    return run_dir
-
-
 def test_periodic_tests_are_logged_and_leave_training_untouched(tiny_experts):
     folder = tiny_experts(LL)
     run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--eval-every", 0, "--exp-name", "no_tests")
     run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--eval-every", 200, "--eval-every-episodes", 2, "--exp-name", "tests")
     untested, tested = only_run(folder, "no_tests"), only_run(folder, "tests")
-    assert rows_of(untested / "episodes.csv") == rows_of(tested / "episodes.csv")
-    assert rows_of(untested / "evals.csv") == [["global_step", "mean_return", "reward_sd", "expert_surpassing_rate",
+    assert csv_rows(untested / "episodes.csv") == csv_rows(tested / "episodes.csv")
+    assert csv_rows(untested / "evals.csv") == [["global_step", "mean_return", "reward_sd", "expert_surpassing_rate",
                                                  "normalized_return", "exploration_weight"]]  # fmt: skip
-    header, *evals = rows_of(tested / "evals.csv")
+    header, *evals = csv_rows(tested / "evals.csv")
     assert [int(row[0]) for row in evals] == [200, 400, 600]
     report = json.loads((tested / "eval.json").read_text())
     for row in evals:
@@ -202,7 +191,7 @@ def test_fixed_and_adaptive_share_their_randomness_until_w_differs(tiny_experts)
     run_script(folder, "td3_sac_gail_fixed.py", *RUN, "--exp-name", "fixed")
     run_script(folder, "td3_sac_gail_adaptive.py", *RUN, "--adapt-window", 100, "--adaptation-rate", 0, "--exp-name", "still")
     run_script(folder, "td3_sac_gail_adaptive.py", *RUN, "--adapt-window", 100, "--exp-name", "moving")
-    fixed, still, moving = (rows_of(only_run(folder, name) / "episodes.csv") for name in ("fixed", "still", "moving"))
+    fixed, still, moving = (csv_rows(only_run(folder, name) / "episodes.csv") for name in ("fixed", "still", "moving"))
     assert still == fixed  # the controller's scoring drew its noise from its own generator
     assert moving != fixed
 

@@ -1,6 +1,5 @@
 """Interruption, resume, determinism, the NaN guard and bad checkpoints, on real runs."""
 
-import csv
 import json
 import os
 import shutil
@@ -11,22 +10,12 @@ import time
 
 import pytest
 import torch
-from conftest import ROOT, assert_input_error, run_script
+from conftest import ROOT, assert_input_error, csv_rows, only_run, run_script
 
 import td3_sac_gail_fixed as fixed
 
 GAIL_RUN = ("--env-id", "Hopper-v5", "--total-timesteps", 900, "--learning-starts", 100, "--batch-size", 64,
             "--eval-episodes", 0, "--torch-threads", 1, "--seed", 3)  # fmt: skip
-
-
-def only_run(folder, exp_name):
-    (run_dir,) = (folder / "runs").glob(f"*__{exp_name}__*")
-    return run_dir
-
-
-def csv_rows(path):
-    with open(path) as file:
-        return list(csv.reader(file))
 
 
 def interrupt_when(command, cwd, ready):
