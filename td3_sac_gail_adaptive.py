@@ -225,16 +225,20 @@ def soft_update(target_params, params, tau: float) -> None:
     torch._foreach_lerp_(target_params, params, tau)
 
 
+# [choice] §4: s_abs is at the expert's mean and the GP bounds D's slope, so at 1 D(s_abs) stayed near the expert's logit
+INDICATOR_SCALE = 10.0
+
+
 class Discriminator(nn.Module):
     """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice].
-    The absorbing-state indicator, the last input of s, stays as it is: 0 or 1."""
+    The absorbing-state indicator, the last input of s, enters as 0 or INDICATOR_SCALE (§4)."""
 
     def __init__(self, expert_obs, expert_actions, hidden_dim: int):
         super().__init__()
         expert_inputs = torch.cat([expert_obs, expert_actions], -1)
         self.obs_dim = expert_obs.shape[1]
         mean, std = expert_inputs.mean(0), expert_inputs.std(0).clamp(min=1e-2)  # [choice] floor for constant dims
-        mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0
+        mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0 / INDICATOR_SCALE
         self.register_buffer("input_mean", mean)
         self.register_buffer("input_std", std)
         self.net = nn.Sequential(
@@ -250,7 +254,7 @@ class Discriminator(nn.Module):
         return self.net(inputs).squeeze(-1)
 
     def absorbing_state(self):
-        """s_abs and a_abs [choice]: zero in D's standardised inputs (the expert's mean), indicator 1."""
+        """s_abs and a_abs [choice]: the expert's mean (zero in D's standardised inputs), indicator 1."""
         obs, action = self.input_mean[: self.obs_dim].clone(), self.input_mean[self.obs_dim :].clone()
         obs[-1] = 1.0
         return obs, action
@@ -300,13 +304,19 @@ def imitation_reward(logits, reward_type: str):
     return F.softplus(logits) if reward_type == "gail" else logits
 
 
-def exploration_reward(log_prob, imitation_rewards=None):
-    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch [choice], and, given the
-    batch's R^I, put on its scale: z(h) SD_batch(R^I) [choice]. (Dividing h by |A| first, for a
-    per-dimension estimate, changes nothing after standardising.)"""
-    entropy = -log_prob
-    standardized = (entropy - entropy.mean()) / (entropy.std() + 1e-8)
-    return standardized if imitation_rewards is None else standardized * imitation_rewards.std()
+def exploration_reward(log_prob, imitation_rewards=None, real=None):
+    """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch's real states [choice], and,
+    given the batch's R^I, put on its scale: z(h) SD(R^I) over the same states [choice]; 0 at s_abs (real = 0).
+    (Dividing h by |A| first, for a per-dimension estimate, changes nothing after standardising.)"""
+    entropy, real = -log_prob, torch.ones_like(log_prob) if real is None else real
+
+    def mean_and_std(x):  # over the real states, by masked sums: no device sync
+        mean = (x * real).sum() / real.sum().clamp(min=2)
+        return mean, (((x - mean) * real).pow(2).sum() / (real.sum().clamp(min=2) - 1)).sqrt()
+
+    entropy_mean, entropy_std = mean_and_std(entropy)
+    standardized = (entropy - entropy_mean) / (entropy_std + 1e-8) * real
+    return standardized if imitation_rewards is None else standardized * mean_and_std(imitation_rewards)[1]
 
 
 def gradient_penalty_of(disc, expert_inputs, policy_inputs):
@@ -373,7 +383,7 @@ def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str,
     idx = torch.arange(rb.pos - 2 * window, rb.pos) % rb.capacity  # oldest first
     obs, actions = (rb.views[key][idx].to(rb.device) for key in ("obs", "actions"))
     rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), reward_type)
-    rewards_exploration = exploration_reward(actor(obs)[1], rewards_imitation if on_imitation_scale else None) * (1.0 - obs[:, -1])
+    rewards_exploration = exploration_reward(actor(obs)[1], rewards_imitation if on_imitation_scale else None, 1.0 - obs[:, -1])
     rewards = (1 - weight) * rewards_imitation + weight * rewards_exploration
     return rewards[window:], rewards[:window]
 
@@ -565,7 +575,7 @@ def main(args: Args) -> None:
                 # 3. R^I from the current D at sample time
                 rewards_imitation = imitation_reward(disc(disc.normalize(b_obs, b_actions)), reward_type)
                 # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s); none at s_abs
-                rewards_exploration = exploration_reward(log_prob.detach(), rewards_imitation if on_imitation_scale else None) * real
+                rewards_exploration = exploration_reward(log_prob.detach(), rewards_imitation if on_imitation_scale else None, real)
                 # 5. R^A = (1 - w) R^I + w R^E
                 rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
                 # 6. y = R^A + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed

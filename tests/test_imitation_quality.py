@@ -12,7 +12,7 @@ import torch
 from conftest import ROOT, csv_rows, only_run, run_script
 from common.envs import derived_seeds
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
-from td3_sac_gail_fixed import Discriminator, exploration_reward
+from td3_sac_gail_fixed import INDICATOR_SCALE, Discriminator, exploration_reward
 
 DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.75)
 
@@ -93,6 +93,15 @@ def test_exploration_reward_on_the_imitation_scale():
     assert float(scaled[3]) > 0  # h = -log pi is largest where log pi is lowest
 
 
+def test_exploration_reward_ignores_the_absorbing_states_in_its_statistics():
+    log_prob = torch.tensor([-1.0, -2.0, -3.0, -6.0])
+    imitation = torch.tensor([0.1, 0.3, 0.2, 0.6])
+    with_absorbing = exploration_reward(torch.cat([log_prob, torch.tensor([-50.0, 40.0])]), torch.cat([imitation, torch.tensor([9.0, -9.0])]),
+                                        torch.tensor([1.0, 1, 1, 1, 0, 0]))  # fmt: skip
+    assert torch.allclose(with_absorbing[:4], exploration_reward(log_prob, imitation), atol=1e-6)  # as if s_abs were not there
+    assert with_absorbing[4:].tolist() == [0.0, 0.0]
+
+
 # absorbing states (§4)
 
 
@@ -101,7 +110,7 @@ def test_the_absorbing_state_is_zero_in_the_discriminators_inputs():
     disc = Discriminator(expert_obs, torch.tensor([[0.5], [-0.5], [0.0]]), hidden_dim=4)
     absorbing_obs, absorbing_action = disc.absorbing_state()
     assert absorbing_obs.tolist() == [3.0, 20.0, 1.0] and absorbing_action.tolist() == [0.0]
-    assert disc.normalize(absorbing_obs, absorbing_action).tolist() == [0.0, 0.0, 1.0, 0.0]
+    assert disc.normalize(absorbing_obs, absorbing_action).tolist() == [0.0, 0.0, INDICATOR_SCALE, 0.0]  # far from every real state
     assert disc.normalize(expert_obs, torch.zeros(3, 1))[:, 2].tolist() == [0.0, 0.0, 0.0]  # the indicator is not rescaled
 
 
