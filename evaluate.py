@@ -125,28 +125,44 @@ def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, s
     return returns
 
 
-def deterministic_policy(actor_state: dict, device: str = "cpu") -> Callable[[np.ndarray], np.ndarray]:
-    """Rebuild a = tanh(mean(s)) * scale + bias from an actor's state_dict, without its class.
+ACTIVATIONS, ACTION_OUTPUTS = ("relu", "tanh"), ("tanh", "clip")
 
-    The contract every script's Actor keeps: a ReLU MLP `trunk.<i>` of Linear layers, a `mean` head,
-    and `action_scale` / `action_bias` buffers. An actor with one input more than the observation is a
-    GAIL script's, whose last input is the absorbing-state indicator: 0 for every real state."""
+
+def deterministic_policy(actor_state: dict, device: str = "cpu", activation: str = "relu", action_output: str = "tanh") -> Callable[[np.ndarray], np.ndarray]:
+    """Rebuild an actor's deterministic action from its state_dict, without its class.
+
+    The contract every script's Actor keeps: an MLP `trunk.<i>` of Linear layers with `activation`
+    between them, a `mean` head, and `action_scale` / `action_bias` buffers. action_output "tanh" (the
+    TD3-SAC scripts) gives a = tanh(mean(s)) * scale + bias; "clip" (PPO's Gaussian) gives mean(s)
+    clipped to [bias - scale, bias + scale]. An actor with `obs_mean`, `obs_std` and `obs_clip` buffers
+    first normalises s: clip((s - obs_mean) / obs_std, -obs_clip, obs_clip). An actor with one input
+    more than the observation is a GAIL script's, whose last input is the absorbing-state indicator: 0
+    for every real state."""
     import torch
 
+    if activation not in ACTIVATIONS or action_output not in ACTION_OUTPUTS:
+        raise ValueError(f"activation must be one of {ACTIVATIONS} and action_output one of {ACTION_OUTPUTS}")
     layer_ids = sorted({int(key.split(".")[1]) for key in actor_state if key.startswith("trunk.") and key.endswith(".weight")})
     layers = [(actor_state[f"trunk.{i}.weight"].to(device), actor_state[f"trunk.{i}.bias"].to(device)) for i in layer_ids]
     layers.append((actor_state["mean.weight"].to(device), actor_state["mean.bias"].to(device)))
     scale, bias = actor_state["action_scale"].to(device), actor_state["action_bias"].to(device)
+    normalizer = [actor_state[key].to(device) for key in ("obs_mean", "obs_std", "obs_clip")] if "obs_mean" in actor_state else None
+    hidden_activation = torch.relu if activation == "relu" else torch.tanh
 
     @torch.no_grad()
     def policy(obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32, device=device)
+        if normalizer is not None:
+            mean, std, clip = normalizer
+            x = ((x - mean) / std).clamp(-clip, clip)
         if x.shape[-1] == layers[0][0].shape[1] - 1:
             x = torch.cat([x, x.new_zeros(*x.shape[:-1], 1)], -1)
         for index, (weight, layer_bias) in enumerate(layers):
             x = torch.nn.functional.linear(x, weight, layer_bias)
             if index < len(layers) - 1:
-                x = torch.relu(x)
+                x = hidden_activation(x)
+        if action_output == "clip":
+            return torch.maximum(torch.minimum(x, bias + scale), bias - scale).cpu().numpy()
         return (torch.tanh(x) * scale + bias).cpu().numpy()
 
     return policy
@@ -193,7 +209,8 @@ def format_report(report: dict) -> str:
 @dataclass
 class Args:
     checkpoint: str
-    """a model.pt written by any script of this project (it must hold `actor` and `args`)"""
+    """a model.pt written by any script of this project (it must hold `actor` and `args`; `activation` and
+    `action_output` when they are not relu and tanh)"""
     experts: str
     """the experts .json (or .npz) whose mean return R_e is the threshold for P_E"""
     episodes: int = 100
@@ -217,6 +234,7 @@ def evaluate_checkpoint(args: Args) -> dict:
     try:
         checkpoint = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
         actor_state, run_args = checkpoint["actor"], checkpoint["args"]
+        activation, action_output = checkpoint.get("activation", "relu"), checkpoint.get("action_output", "tanh")
     except KeyError as error:
         raise InputError(f"{args.checkpoint}: checkpoint lacks {error}") from None
     except Exception as error:
@@ -237,7 +255,7 @@ def evaluate_checkpoint(args: Args) -> dict:
     expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
     try:
         fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] in (obs_dim, obs_dim + 1)
-        policy = deterministic_policy(actor_state)
+        policy = deterministic_policy(actor_state, activation=activation, action_output=action_output)
         action = policy(np.zeros(obs_dim, dtype=np.float32)) if fits else None  # one dry pass
     except Exception as error:  # missing keys, odd layer names, shapes or dtypes that do not chain
         raise InputError(f"{args.checkpoint}: the actor is not this project's (trunk.<i>, mean, action_scale, action_bias): "
@@ -269,7 +287,7 @@ def _training_facts(eval_path: str) -> dict:
     """What a training run's own eval.json says about training (its name, its convergence episode), kept
     when evaluate.py rewrites the file, so that a re-evaluation loses nothing the report needs."""
     previous = read_json_object(eval_path)
-    return {key: previous[key] for key in ("run_name", "convergence_episode") if key in previous}
+    return {key: previous[key] for key in ("run_name", "convergence_episode", "train_time_s") if key in previous}
 
 
 def main(argv: Optional[list[str]] = None) -> None:

@@ -25,7 +25,7 @@ import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENVS = ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "LunarLanderContinuous-v3"]
-FIXED, ADAPTIVE = "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py"
+FIXED, ADAPTIVE, PPO = "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo_gail.py"
 
 # name -> (script, flags). The paper's tables and figures as named presets.
 CONFIGS = {
@@ -34,10 +34,11 @@ CONFIGS = {
     "adaptive_unbounded": (ADAPTIVE, "--max-weight-change inf"),
     "td3_gail": (FIXED, "--alpha 0 --exploration-weight 0"),
     "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1"),
+    "ppo_gail": (PPO, ""),
     **{f"alpha_{alpha}": (FIXED, f"--alpha {alpha}") for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")},
 }
 PRESETS = {
-    "table2": ["fixed", "adaptive"],  # P_E, fixed against adaptive
+    "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive"],  # Table II: P_E of the five methods
     "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
     "ablation": ["fixed", "adaptive_unbounded", "adaptive"],  # Table III
 }
@@ -101,8 +102,8 @@ def resolve_configs(args: Args) -> dict[str, tuple[str, str]]:
         if "=" in name:  # custom: NAME=SCRIPT FLAGS
             name, spec = name.split("=", 1)
             script, _, flags = spec.strip().partition(" ")
-            if script not in (FIXED, ADAPTIVE):
-                raise SystemExit(f"error: --configs {name}: the script must be {FIXED} or {ADAPTIVE}, not {script!r}")
+            if script not in (FIXED, ADAPTIVE, PPO):
+                raise SystemExit(f"error: --configs {name}: the script must be {FIXED}, {ADAPTIVE} or {PPO}, not {script!r}")
             configs[name] = (script, flags)
         elif name in CONFIGS:
             configs[name] = CONFIGS[name]

@@ -191,22 +191,25 @@ def seed_and_pick_device(seed: int, torch_threads: int, cuda: bool) -> torch.dev
     return device
 
 
-def rng_state(env) -> dict:
-    """Every random stream a run draws from, for its checkpoint."""
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-            "env": env.unwrapped.np_random.bit_generator.state, "action_space": env.action_space.np_random.bit_generator.state}  # fmt: skip
+def rng_state(env=None) -> dict:
+    """Every random stream a run draws from, for its checkpoint (an env's too, when given)."""
+    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []}  # fmt: skip
+    if env is not None:
+        state.update(env=env.unwrapped.np_random.bit_generator.state, action_space=env.action_space.np_random.bit_generator.state)
+    return state
 
 
-def restore_rng_state(rng: dict, env, seed: int) -> None:
+def restore_rng_state(rng: dict, env=None, seed: Optional[int] = None) -> None:
     random.setstate(rng["python"])
     np.random.set_state(rng["numpy"])
     torch.set_rng_state(rng["torch"])
     if rng.get("cuda") and torch.cuda.is_available() and len(rng["cuda"]) == torch.cuda.device_count():
         torch.cuda.set_rng_state_all(rng["cuda"])
-    env.reset(seed=seed)  # builds the env's generators, then they are restored
-    env.unwrapped.np_random.bit_generator.state = rng["env"]
-    env.action_space.np_random.bit_generator.state = rng["action_space"]
+    if env is not None:
+        env.reset(seed=seed)  # builds the env's generators, then they are restored
+        env.unwrapped.np_random.bit_generator.state = rng["env"]
+        env.action_space.np_random.bit_generator.state = rng["action_space"]
 
 
 # logs that continue where the checkpoint left off
