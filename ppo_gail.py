@@ -191,6 +191,10 @@ class RunningMeanStd:
     def std(self):
         return np.sqrt(self.var + 1e-8)
 
+    def normalize(self, obs):
+        """s^ = clip((s - mean) / std, -10, 10), the policy's and the critic's input."""
+        return np.clip((obs - self.mean) / self.std(), -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
     def state_dict(self):
         return {"mean": self.mean, "var": self.var, "count": self.count}
 
@@ -374,7 +378,7 @@ def main(args: Args) -> None:
         for step in range(num_steps):
             obs_rms.update(next_obs)
             raw_obs[step] = next_obs
-            norm_obs[step] = torch.as_tensor(np.clip((next_obs - obs_rms.mean) / obs_rms.std(), -OBS_CLIP, OBS_CLIP), dtype=torch.float32, device=device)
+            norm_obs[step] = torch.as_tensor(obs_rms.normalize(next_obs), device=device)
             with torch.no_grad():
                 dist = actor(norm_obs[step])
                 action = dist.sample()
@@ -391,9 +395,8 @@ def main(args: Args) -> None:
                 state["episode_returns"][i] += float(env_rewards[i])  # the env's reward: monitoring only
                 state["episode_lengths"][i] += 1
             if truncated.any():  # a time limit: bootstrap from the true final state
-                final = np.clip((next_obs[truncated] - obs_rms.mean) / obs_rms.std(), -OBS_CLIP, OBS_CLIP)
                 with torch.no_grad():
-                    final_values[step, torch.as_tensor(truncated, device=device)] = critic(torch.as_tensor(final, dtype=torch.float32, device=device)).squeeze(-1)
+                    final_values[step, torch.as_tensor(truncated, device=device)] = critic(torch.as_tensor(obs_rms.normalize(next_obs[truncated]), device=device)).squeeze(-1)
             if dones[step].any():
                 for i in np.flatnonzero(dones[step]):
                     state["episode"] += 1
@@ -422,8 +425,7 @@ def main(args: Args) -> None:
         # 2. R^I from the updated D, scaled by the SD of its discounted return; 3. GAE with the true next states
         with torch.no_grad():
             rewards_imitation = imitation_reward(disc(policy_inputs_all), reward_type).view(num_steps, num_envs)
-            next_value = critic(torch.as_tensor(np.clip((next_obs - obs_rms.mean) / obs_rms.std(), -OBS_CLIP, OBS_CLIP),
-                                                dtype=torch.float32, device=device)).squeeze(-1)  # fmt: skip
+            next_value = critic(torch.as_tensor(obs_rms.normalize(next_obs), device=device)).squeeze(-1)
         rewards = rewards_imitation.cpu().numpy()
         if args.normalize_reward:
             rewards = scale_rewards(rewards, dones, state["discounted"], return_rms, gamma)

@@ -67,6 +67,8 @@ def read_run(run_dir: str) -> dict:
         expert_policy_returns = [float(r) for r in expert_policy["returns"]] if isinstance(expert_policy, dict) else []
     except (KeyError, TypeError, ValueError):
         expert_policy_returns = []
+    train_time = report.get("train_time_s")  # the training wall time, where the script records it; optional
+    train_time = float(train_time) if isinstance(train_time, (int, float)) and not isinstance(train_time, bool) and math.isfinite(train_time) else None
     eval_steps, eval_returns = [], []
     evals_path = os.path.join(run_dir, "evals.csv")
     if os.path.exists(evals_path):  # the periodic tests of --eval-every; optional
@@ -80,7 +82,7 @@ def read_run(run_dir: str) -> dict:
     return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
             "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
-            "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)]}  # fmt: skip
+            "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)], "train_time_s": train_time}  # fmt: skip
 
 
 def collect_runs(root: str) -> tuple[list[dict], list[str]]:
@@ -122,6 +124,8 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
             row[key], row[f"{key}_sd"] = evaluate.mean_and_sd(values)
         row["convergence_episode"], row["convergence_episode_sd"] = evaluate.mean_and_sd(converged) if converged else (None, None)
         row["n_converged"] = len(converged)
+        times = [r["train_time_s"] for r in group if r["train_time_s"] is not None]
+        row["train_time_s"], row["train_time_s_sd"] = evaluate.mean_and_sd(times) if len(times) == len(group) else (None, None)
         rows.append(row)
     for env_id in sorted({run["env_id"] for run in runs}):  # the yardstick: the expert policy's own test
         run = next((r for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]), None)
@@ -129,7 +133,7 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
             continue
         returns, expert_mean = run["expert_policy_returns"], run["expert_mean_return"]
         row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": 1, "seeds": [], "alpha": None, "expert_mean_return": expert_mean,
-               "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0}  # fmt: skip
+               "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0, "train_time_s": None, "train_time_s_sd": None}  # fmt: skip
         for key, value in (("mean_return", float(np.mean(returns))), ("expert_surpassing_rate", evaluate.expert_surpassing_rate(returns, expert_mean)),
                            ("normalized_return", evaluate.normalized_return(float(np.mean(returns)), expert_mean)), ("reward_sd", evaluate.reward_sd(returns))):  # fmt: skip
             row[key], row[f"{key}_sd"] = value, 0.0
@@ -149,19 +153,19 @@ def write_tables(rows: list[dict], out: str) -> list[str]:
     # Table III's columns for every (env, configuration)
     columns = ["env_id", "config", "n", "mean_return", "mean_return_sd", "expert_surpassing_rate", "expert_surpassing_rate_sd",
                "normalized_return", "normalized_return_sd", "reward_sd", "reward_sd_sd", "convergence_episode",
-               "convergence_episode_sd", "n_converged", "expert_mean_return"]  # fmt: skip
+               "convergence_episode_sd", "n_converged", "expert_mean_return", "train_time_s", "train_time_s_sd"]  # fmt: skip
     with open(os.path.join(out, "summary.csv"), "w", newline="") as file:
         writer = csv.DictWriter(file, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
-    lines = ["| env | configuration | n | mean test reward | P_E (%) | normalised return | reward SD | convergence episode |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| env | configuration | n | mean test reward | P_E (%) | normalised return | reward SD | convergence episode | train time (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         convergence = _pm(r["convergence_episode"], r["convergence_episode_sd"], 0) + f" ({r['n_converged']}/{r['n']})"
         lines.append(f"| {r['env_id']} | {r['config']} | {r['n']} | {_pm(r['mean_return'], r['mean_return_sd'])} | "
                      f"{_pm(r['expert_surpassing_rate'], r['expert_surpassing_rate_sd'])} | "
                      f"{_pm(r['normalized_return'], r['normalized_return_sd'], 3)} | {_pm(r['reward_sd'], r['reward_sd_sd'])} | "
-                     f"{convergence} |")  # fmt: skip
+                     f"{convergence} | {_pm(r['train_time_s'], r['train_time_s_sd'], 0)} |")  # fmt: skip
     written += _write_markdown(out, "summary.md", "Test results, μ ± σ over seeds (Table III's columns)", lines)
     # Table II: P_E per env and configuration
     envs, configs = sorted({r["env_id"] for r in rows}), list(dict.fromkeys(r["config"] for r in rows))

@@ -64,6 +64,10 @@ def test_a_short_run_writes_every_output(tiny_experts, env_id):
     result = run_script(ROOT, "evaluate.py", "--checkpoint", run_dir / "model.pt", "--experts", folder / "experts" / f"{env_id}.npz",
                         "--episodes", 2, "--out", folder / "recheck_ppo")  # fmt: skip
     assert json.loads((folder / "recheck_ppo" / "eval.json").read_text())["returns"] == report["returns"], result.stdout
+    # and the report reads its runs, with the training wall time
+    run_script(ROOT, "evaluate.py", "report", "--runs", run_dir, "--out", folder / "report_ppo")
+    (row,) = [line for line in (folder / "report_ppo" / "summary.md").read_text().splitlines() if "| ppo_short |" in line]
+    assert row.endswith(f"| {report['train_time_s']:.0f} ± 0 |"), row
 
 
 # the autoreset boundary, on the toy env whose observation is (step, episode number)
