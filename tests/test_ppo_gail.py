@@ -211,3 +211,14 @@ def test_total_episodes_stops_after_n_episodes(tiny_experts):
 def test_bad_input_is_one_line(tmp_path, flags, words):
     assert_input_error(run_script(tmp_path, "ppo_gail.py", "--total-timesteps", 64, *flags, check=False), *words)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_resume_keeps_the_runs_settings_and_refuses_another_scripts_run(tiny_experts):
+    folder = tiny_experts("Hopper-v5")
+    run_script(folder, "ppo_gail.py", "--env-id", "Hopper-v5", "--total-timesteps", 128, "--num-steps", 64, "--num-minibatches", 2,
+               "--update-epochs", 1, "--eval-every", 0, "--eval-episodes", 0, "--torch-threads", 1, "--exp-name", "ppo_resume")  # fmt: skip
+    run_dir = only_run(folder, "ppo_resume")
+    assert_input_error(run_script(folder, "ppo_gail.py", "--resume", run_dir, "--clip-coef", 0.3, check=False), "--clip-coef")
+    run_script(folder, "td3_sac_gail_fixed.py", "--env-id", "Hopper-v5", "--total-timesteps", 150, "--learning-starts", 100, "--batch-size", 32,
+               "--eval-every", 0, "--eval-episodes", 0, "--torch-threads", 1, "--exp-name", "td3_for_ppo")  # fmt: skip
+    assert_input_error(run_script(folder, "ppo_gail.py", "--resume", only_run(folder, "td3_for_ppo"), check=False), "--resume", "format")
