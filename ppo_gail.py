@@ -32,7 +32,7 @@ from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, R
 from common.files import InputError, save_torch, write_json_atomic
 
 SCRIPT = os.path.basename(__file__)
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: reward_rms, for either reward normalisation
 
 
 @dataclass
@@ -101,8 +101,9 @@ class Args:
     """stop an update's epochs once the approximate KL exceeds this (unset: never)"""
     hidden_dim: int = 64
     """width of the two tanh hidden layers of the actor and the critic"""
-    normalize_reward: bool = True
-    """divide R^I by the running SD of its discounted return, clipped to +-10 (CleanRL's NormalizeReward)"""
+    normalize_reward: Literal["return", "running", "none"] = "return"
+    """R^I's normalisation: return = divide by the running SD of its discounted return, clipped to +-10 (CleanRL's
+    NormalizeReward); running = (R^I - running mean) / running SD (imitation's RunningNorm on the reward); none"""
     # GAIL
     disc_lr: float = 3e-4
     """the learning rate of the discriminator (as in the TD3-SAC scripts)"""
@@ -266,6 +267,13 @@ def scale_rewards(rewards, dones, discounted, return_rms: RunningMeanStd, gamma:
     return scaled
 
 
+def center_rewards(rewards, reward_rms: RunningMeanStd):
+    """imitation's RunningNorm on the reward: the rollout updates the running mean and variance of R^I,
+    then R^I - mean, over the running SD. Centred, R^I pays neither for surviving nor for ending."""
+    reward_rms.update(rewards.reshape(-1, 1))
+    return (rewards - reward_rms.mean[0]) / reward_rms.std()[0]
+
+
 def advantages_and_returns(rewards, values, next_values, terminations, dones, gamma: float, gae_lambda: float):
     """GAE over a (T, N) rollout. next_values[t] = V(s_{t+1}), the true next state: at a truncation it is
     V of the episode's final observation, so a time limit bootstraps and a termination does not;
@@ -305,7 +313,7 @@ def main(args: Args) -> None:
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
     expert_inputs_all = disc.normalize(expert_obs, expert_actions)
     disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr)
-    obs_rms, return_rms = RunningMeanStd((obs_dim,)), RunningMeanStd((1,))
+    obs_rms, reward_rms = RunningMeanStd((obs_dim,)), RunningMeanStd((1,))  # reward_rms: of the discounted return, or of R^I
 
     num_envs, num_steps, gamma, reward_type = args.num_envs, args.num_steps, args.gamma, args.reward_type
     batch_size = num_envs * num_steps
@@ -321,7 +329,7 @@ def main(args: Args) -> None:
         for key, module in networks.items():
             module.load_state_dict(checkpoint[key])
         obs_rms.load_state_dict(checkpoint["obs_rms"])
-        return_rms.load_state_dict(checkpoint["return_rms"])
+        reward_rms.load_state_dict(checkpoint["reward_rms"])
         state = {key: checkpoint[key] for key in state}
         experiment.restore_rng_state(checkpoint["rng"])
         next_obs = replay_episodes(envs, state["starts"], state["actions"])
@@ -345,7 +353,7 @@ def main(args: Args) -> None:
         logs.flush()
         writer.flush()
         save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
-                    "obs_rms": obs_rms.state_dict(), "return_rms": return_rms.state_dict(), **state, "global_step": global_step,
+                    "obs_rms": obs_rms.state_dict(), "reward_rms": reward_rms.state_dict(), **state, "global_step": global_step,
                     "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state()}, checkpoint_path)  # fmt: skip
         guard.last_good_step = global_step
 
@@ -427,8 +435,10 @@ def main(args: Args) -> None:
             rewards_imitation = imitation_reward(disc(policy_inputs_all), reward_type).view(num_steps, num_envs)
             next_value = critic(torch.as_tensor(obs_rms.normalize(next_obs), device=device)).squeeze(-1)
         rewards = rewards_imitation.cpu().numpy()
-        if args.normalize_reward:
-            rewards = scale_rewards(rewards, dones, state["discounted"], return_rms, gamma)
+        if args.normalize_reward == "return":
+            rewards = scale_rewards(rewards, dones, state["discounted"], reward_rms, gamma)
+        elif args.normalize_reward == "running":
+            rewards = center_rewards(rewards, reward_rms)
         next_values = torch.cat([values[1:], next_value[None]])
         done_mask = torch.as_tensor(dones, device=device)
         next_values = torch.where(done_mask, final_values, next_values)  # at a termination it is unused

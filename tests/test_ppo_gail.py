@@ -150,6 +150,14 @@ def test_reward_scaling_restarts_the_discounted_return_after_a_done():
     assert np.all(np.abs(scaled) <= 10) and np.all(np.sign(scaled) == 1)
 
 
+def test_running_normalisation_centres_the_reward():
+    rms = ppo_gail.RunningMeanStd((1,))
+    rewards = np.array([[1.0, 2.0], [3.0, 4.0]])
+    centred = ppo_gail.center_rewards(rewards, rms)
+    assert rms.mean[0] == pytest.approx(2.5, rel=1e-4) and centred.mean() == pytest.approx(0.0, abs=1e-3)
+    assert centred.std() == pytest.approx(1.0, rel=1e-3) and np.all(np.diff(centred.reshape(-1)) > 0)
+
+
 def test_the_evaluator_rebuilds_a_clipped_gaussian_actor_with_its_observation_statistics():
     actor = ppo_gail.Actor(3, 2, 8, np.array([-1.0, -2.0]), np.array([1.0, 2.0]))
     with torch.no_grad():
