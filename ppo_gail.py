@@ -101,9 +101,10 @@ class Args:
     """stop an update's epochs once the approximate KL exceeds this (unset: never)"""
     hidden_dim: int = 64
     """width of the two tanh hidden layers of the actor and the critic"""
-    normalize_reward: Literal["return", "running", "none"] = "return"
+    normalize_reward: Optional[Literal["return", "running", "none"]] = None
     """R^I's normalisation: return = divide by the running SD of its discounted return, clipped to +-10 (CleanRL's
-    NormalizeReward); running = (R^I - running mean) / running SD (imitation's RunningNorm on the reward); none"""
+    NormalizeReward); running = (R^I - running mean) / running SD (imitation's RunningNorm on the reward); none;
+    default: running where most expert episodes terminate (LunarLander), return elsewhere"""
     # GAIL
     disc_lr: float = 3e-4
     """the learning rate of the discriminator (as in the TD3-SAC scripts)"""
@@ -115,8 +116,8 @@ class Args:
     """rollout pairs per discriminator update, with as many expert pairs"""
     gradient_penalty: float = 10.0
     """lambda_gp, the weight of the gradient penalty on interpolates (0: off)"""
-    reward_type: Optional[Literal["gail", "airl"]] = None
-    """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
+    reward_type: Literal["gail", "airl"] = "gail"
+    """R^I: gail = -log(1 - D) (GAIL's, and imitation's), airl = log D - log(1 - D)"""
     reseed_every: int = 10
     """reset an environment with a new seed every this many episodes (paper section III-A)"""
     # reliability
@@ -289,8 +290,6 @@ def advantages_and_returns(rewards, values, next_values, terminations, dones, ga
 
 def main(args: Args) -> None:
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
-    if args.reward_type is None:  # the TD3-SAC scripts' default [choice]
-        args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
     args.expert_path = args.expert_path or default_expert_path(args.env_id)
     check_args(args)
     video_folder = experiment.check_video(args.env_id, args.capture_video)
@@ -299,6 +298,8 @@ def main(args: Args) -> None:
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
     expert = load_experts_for(args.expert_path, args.env_id, obs_dim, act_dim)
+    if args.normalize_reward is None:  # [choice] §10: a positive R^I pays for surviving, a centred one does not
+        args.normalize_reward = "running" if expert["terminations"].sum() > 0.5 * len(expert["episode_returns"]) else "return"
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
     video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
