@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import assert_input_error, run_script
+from conftest import assert_input_error, only_run, run_script
 
 from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
 
@@ -178,3 +178,14 @@ def test_metrics_refuse_non_finite_returns():
             function([1.0] * 25 + [float("nan")])
     with pytest.raises(ValueError, match="finite"):
         expert_surpassing_rate([1.0, 2.0], float("nan"))
+
+
+def test_absorbing_check_reads_a_gail_checkpoint_and_refuses_others(tiny_experts, tmp_path):
+    folder = tiny_experts("Hopper-v5")
+    run_script(folder, "td3_sac_gail_fixed.py", "--env-id", "Hopper-v5", "--total-timesteps", 300, "--learning-starts", 100, "--batch-size", 32,
+               "--eval-every", 0, "--eval-episodes", 0, "--torch-threads", 1, "--exp-name", "abs_check")  # fmt: skip
+    result = run_script(folder, "benchmarks/absorbing_check.py", "--checkpoint", only_run(folder, "abs_check") / "checkpoint.pt")
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith("step 300;") and [line.split(":")[0].strip() for line in lines[1:]] == ["expert", "policy", "s_abs"]
+    (tmp_path / "bad.pt").write_bytes(b"garbage")
+    assert_input_error(run_script(tmp_path, "benchmarks/absorbing_check.py", "--checkpoint", tmp_path / "bad.pt", check=False), "--checkpoint")
