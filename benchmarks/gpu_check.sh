@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The GPU check, for a machine with a CUDA GPU (no test needs one): each of the three training scripts
-# for 3000 steps on CUDA, the test protocol on its model, and a resume to 4000 steps.
+# The GPU check, for a machine with a CUDA GPU (no test needs one): each of the four training scripts
+# for a few thousand steps on CUDA, the test protocol on its model, and a resume to 4000 steps.
 #   bash benchmarks/gpu_check.sh [out-folder]
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -23,6 +23,18 @@ assert checkpoint["rng"]["cuda"], "the CUDA generator state was not checkpointed
 print("resumed to", checkpoint["global_step"], "steps")
 PY
 done
+echo "== ppo_gail.py on CUDA"
+python "$root/ppo_gail.py" --env-id Hopper-v5 --exp-name gpu_ppo --total-timesteps 2048 --num-steps 512 --num-envs 2 --eval-every 1024 --eval-every-episodes 2 --eval-episodes 3 --cuda
+run=$(ls -d runs/Hopper-v5__gpu_ppo__1__* | tail -n 1)
+python "$root/evaluate.py" --checkpoint "$run/model.pt" --experts "$root/experts/Hopper-v5.json" --episodes 3 --out "$out/reeval_ppo"
+python "$root/ppo_gail.py" --resume "$run" --total-timesteps 3072
+python - "$run" <<'PY'
+import sys, torch
+checkpoint = torch.load(f"{sys.argv[1]}/checkpoint.pt", map_location="cpu", weights_only=False)
+assert checkpoint["global_step"] == 3072, checkpoint["global_step"]
+assert checkpoint["rng"]["cuda"], "the CUDA generator state was not checkpointed"
+print("resumed to", checkpoint["global_step"], "steps")
+PY
 echo "== generate_experts.py on CUDA"
 python "$root/generate_experts.py" --env-id Hopper-v5 --num-seeds 1 --total-timesteps 3000 --learning-starts 1000 --rollout-episodes 2 --num-expert-episodes 2 --output-dir "$out/experts" --cuda
 echo "GPU check passed"

@@ -16,6 +16,10 @@ CPU_ON_PURPOSE = {
     ("imitation_gap", "as_tensor"),
     ("Actor.__init__", "tensor"),  # registered buffers: the module's .to(device) moves them
     ("VectorizedLinear.__init__", "empty"),  # parameters, moved the same way
+    ("Actor.__init__", "zeros"),  # ppo_gail.py: the log-std parameter and the observation-statistics buffers
+    ("Actor.__init__", "ones"),
+    ("Actor.__init__", "as_tensor"),  # ppo_gail.py: the action bounds, before they become buffers
+    ("sync_obs_stats", "as_tensor"),  # copied into the actor's buffers, on its device, by copy_
 }
 
 
@@ -37,7 +41,7 @@ def factory_calls(path):
     return found
 
 
-@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "common/experiment.py"])
+@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo_gail.py", "common/experiment.py"])
 def test_every_tensor_is_made_on_the_runs_device(script):
     calls = factory_calls(os.path.join(ROOT, script))
     assert calls, "the scan found no factory call at all"
