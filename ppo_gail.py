@@ -272,7 +272,7 @@ def center_rewards(rewards, reward_rms: RunningMeanStd):
     """imitation's RunningNorm on the reward: the rollout updates the running mean and variance of R^I,
     then R^I - mean, over the running SD. Centred, R^I pays neither for surviving nor for ending."""
     reward_rms.update(rewards.reshape(-1, 1))
-    return (rewards - reward_rms.mean[0]) / reward_rms.std()[0]
+    return ((rewards - reward_rms.mean[0]) / reward_rms.std()[0]).astype(np.float32)
 
 
 def advantages_and_returns(rewards, values, next_values, terminations, dones, gamma: float, gae_lambda: float):
@@ -407,14 +407,16 @@ def main(args: Args) -> None:
                 with torch.no_grad():
                     final_values[step, torch.as_tensor(truncated, device=device)] = critic(torch.as_tensor(obs_rms.normalize(next_obs[truncated]), device=device)).squeeze(-1)
             if dones[step].any():
+                reseed = np.zeros(num_envs, dtype=bool)
                 for i in np.flatnonzero(dones[step]):
                     state["episode"] += 1
+                    reseed[i] = state["episode"] % args.reseed_every == 0  # per env, as its episode is counted
                     episode_return, episode_length = state["episode_returns"][i], state["episode_lengths"][i]
                     state["training_returns"].append(episode_return)
                     writer.add_scalar("charts/episodic_return", episode_return, global_step)
                     writer.add_scalar("charts/episodic_length", episode_length, global_step)
                     logs.episode([state["episode"], global_step, episode_return, episode_length, 0.0])  # w = 0: imitation only
-                next_obs = start_episodes(envs, dones[step], state, args, next_obs)
+                next_obs = start_episodes(envs, dones[step], state, args, next_obs, reseed)
             if console.due():
                 last = f"{state['training_returns'][-1]:.1f}" if state["training_returns"] else "-"
                 console(global_step, f"{state['episode']} episodes | last return {last}")
@@ -529,18 +531,18 @@ def main(args: Args) -> None:
 # ---------------------------------------------------------------------------------------------------
 
 
-def start_episodes(envs, mask, state, args, obs=None):
-    """Reset the envs in `mask` under the reseed protocol: env i's first episode from seed + i, then every
-    reseed_every-th episode (counted over all envs) from the next seed of the reseed stream. Each start
-    (its seed, or the env's generator state before a seedless reset) and the actions after it are kept,
-    so that a resumed run replays the episodes in flight to the same state."""
+def start_episodes(envs, mask, state, args, obs=None, reseed=None):
+    """Reset the envs in `mask` under the reseed protocol: env i's first episode from seed + i, then the
+    env whose finished episode was a reseed_every-th one (counted over all envs; `reseed`) from the next
+    seed of the reseed stream. Each start (its seed, or the env's generator state before a seedless reset)
+    and the actions after it are kept, so that a resumed run replays the episodes in flight to the same state."""
     seeds = []
     for i in range(envs.num_envs):
         seed = None
         if mask[i]:
             if state["starts"][i] is None:
                 seed = args.seed + i
-            elif state["episode"] % args.reseed_every == 0:
+            elif reseed is not None and reseed[i]:
                 state["reseeds"] += 1
                 seed = derived_seeds(args.seed, "reseed", state["reseeds"])[-1]
             rng = None if seed is not None else envs.envs[i].unwrapped.np_random.bit_generator.state
@@ -605,7 +607,8 @@ def check_args(args: Args) -> None:
         (args.seed >= 0, "--seed must be >= 0"),
         (args.num_envs >= 1, "--num-envs must be >= 1"),
         (args.num_steps >= 1, "--num-steps must be >= 1"),
-        (1 <= args.num_minibatches <= args.num_envs * args.num_steps, "--num-minibatches must be between 1 and num_envs * num_steps"),
+        (args.num_minibatches >= 1 and (args.num_envs * args.num_steps) % args.num_minibatches == 0,
+         "--num-minibatches must divide num_envs * num_steps (a leftover minibatch of one would make a NaN)"),
         (args.update_epochs >= 1 and args.disc_epochs >= 1, "--update-epochs and --disc-epochs must be >= 1"),
         (args.disc_batch_size >= 1, "--disc-batch-size must be >= 1"),
         (all(0 < lr < math.inf for lr in (args.learning_rate, args.disc_lr)), "--learning-rate and --disc-lr must be finite and > 0"),

@@ -200,6 +200,22 @@ def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
             assert torch.equal(value, final_cut[key][name]), (key, name)
 
 
+def test_two_envs_ending_together_reseed_as_their_episodes_are_counted(monkeypatch):
+    """Episodes 9 and 10 end on the same step: only the env whose episode was the 10th reseeds."""
+    class FakeEnvs:
+        num_envs = 2
+        envs = [type("E", (), {"unwrapped": type("U", (), {"np_random": np.random.default_rng(0)})()})() for _ in range(2)]
+
+        def reset(self, seed, options):
+            self.seeds = seed
+            return np.zeros((2, 1)), {}
+
+    envs, state = FakeEnvs(), {"starts": [{}, {}], "actions": [[], []], "episode_returns": [0.0, 0.0], "episode_lengths": [0, 0], "reseeds": 0}
+    args = ppo_gail.Args(seed=1, reseed_every=10)
+    ppo_gail.start_episodes(envs, np.array([True, True]), state, args, np.zeros((2, 1)), reseed=np.array([False, True]))
+    assert envs.seeds[0] is None and envs.seeds[1] == ppo_gail.derived_seeds(1, "reseed", 1)[0] and state["reseeds"] == 1
+
+
 def test_total_episodes_stops_after_n_episodes(tiny_experts):
     folder = tiny_experts("Hopper-v5")
     run_script(folder, "ppo_gail.py", "--env-id", "Hopper-v5", "--total-episodes", 5, "--num-steps", 64, "--num-minibatches", 2,
@@ -211,6 +227,7 @@ def test_total_episodes_stops_after_n_episodes(tiny_experts):
 @pytest.mark.parametrize("flags, words", [
     (("--num-minibatches", 0), ("--num-minibatches",)),
     (("--num-envs", 0), ("--num-envs",)),
+    (("--num-steps", 65, "--num-minibatches", 2), ("--num-minibatches", "divide")),
     (("--learning-rate", "nan"), ("--learning-rate",)),
     (("--gae-lambda", 2), ("--gae-lambda",)),
     (("--env-id", "NoSuchEnv-v0"), ("--env-id", "NoSuchEnv-v0")),
