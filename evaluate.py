@@ -92,6 +92,23 @@ def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[
     return int(below[-1] + 1 + window)  # index into m is e - W
 
 
+def first_step_at(steps: Sequence[int], returns: Sequence[float], level: float, window: int = 20) -> Optional[int]:
+    """The env step of the first episode at which the trailing mean of the last `window` training returns
+    reaches `level` (time to expert, with level = 0.9 R_e). None when it never does, or with fewer than
+    `window` episodes."""
+    if window < 1:
+        raise ValueError("window must be >= 1")
+    values = np.asarray(returns, dtype=np.float64).reshape(-1)
+    if len(steps) != values.size:
+        raise ValueError("steps and returns must have the same length")
+    if values.size < window:
+        return None
+    cumulative = np.concatenate([[0.0], np.cumsum(values)])
+    trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
+    reached = np.flatnonzero(trailing_mean >= level)
+    return None if reached.size == 0 else int(steps[reached[0] + window - 1])
+
+
 def normalized_return(mean_return: float, expert_mean_return: float) -> float:
     """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies."""
     mean_return, expert_mean_return = float(mean_return), float(expert_mean_return)

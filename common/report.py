@@ -184,6 +184,33 @@ def write_tables(rows: list[dict], out: str) -> list[str]:
     return written + ["summary.csv", "table2_expert_surpassing.csv"]
 
 
+TIME_TO_EXPERT_LEVEL = 0.9  # of R_e
+
+
+def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
+    """time_to_expert.md/.csv: per env and configuration, the env steps at which the training curve (the
+    trailing mean of W returns) first reaches 90 % of R_e, mu +- sigma over the seeds that reach it, and
+    the wall time there where the run records its training time (steps there / all steps x train time,
+    so at the run's average speed)."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for run in runs:
+        groups.setdefault((run["env_id"], run["config"]), []).append(run)
+    lines = ["| env | configuration | reached | env steps | wall time (s) |", "|---|---|---|---|---|"]
+    csv_rows = [["env_id", "config", "n", "n_reached", "steps", "steps_sd", "wall_time_s", "wall_time_s_sd"]]
+    for (env_id, name), group in sorted(groups.items()):
+        found = [(r, evaluate.first_step_at(r["steps"], r["returns"], TIME_TO_EXPERT_LEVEL * r["expert_mean_return"], window)) for r in group]
+        reached = [(r, step) for r, step in found if step is not None]
+        steps = evaluate.mean_and_sd([step for _, step in reached]) if reached else (None, None)
+        timed = [r["train_time_s"] * step / r["steps"][-1] for r, step in reached if r["train_time_s"] is not None]
+        wall = evaluate.mean_and_sd(timed) if reached and len(timed) == len(reached) else (None, None)
+        lines.append(f"| {env_id} | {name} | {len(reached)}/{len(group)} | {_pm(*steps, 0)} | {_pm(*wall, 0)} |")
+        csv_rows.append([env_id, name, len(group), len(reached), *steps, *wall])
+    with open(os.path.join(out, "time_to_expert.csv"), "w", newline="") as file:
+        csv.writer(file).writerows(csv_rows)
+    title = f"Time to expert: the training curve (trailing mean of {window} returns) first at 90 % of R_e, μ ± σ over the seeds that reach it"
+    return _write_markdown(out, "time_to_expert.md", title, lines) + ["time_to_expert.csv"]
+
+
 def _write_markdown(out: str, name: str, title: str, lines: list[str]) -> list[str]:
     with open(os.path.join(out, name), "w") as file:
         file.write(f"# {title}\n\n" + "\n".join(lines) + "\n")
@@ -309,5 +336,6 @@ def report(args: ReportArgs) -> tuple[list[str], list[str]]:
     except OSError as error:
         raise InputError(f"--out {args.out}: cannot make the folder ({error.strerror or error})") from None
     rows = summarize(runs, args.window)
-    written = write_tables(rows, args.out) + plot_report(runs, rows, args.out, args.window)
+    written = write_tables(rows, args.out) + write_time_to_expert(runs, args.out, args.window)
+    written += plot_report(runs, rows, args.out, args.window)
     return written, skipped

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from evaluate import convergence_episode, expert_surpassing_rate, mean_and_sd, normalized_return, reward_sd
+from evaluate import convergence_episode, expert_surpassing_rate, first_step_at, mean_and_sd, normalized_return, reward_sd
 
 
 def test_expert_surpassing_rate_counts_strictly_greater():
@@ -85,3 +85,16 @@ def test_convergence_never_settling_is_undefined():
     # but the last trailing mean m_30 = mean(100, 0) = 50 is below it: no episode qualifies
     returns = [0.0] * 27 + [100.0, 100.0, 0.0]
     assert convergence_episode(returns, window=2) is None
+
+
+def test_first_step_at_by_hand():
+    steps, returns = [10, 20, 30, 40, 50], [0.0, 2.0, 4.0, 6.0, 1.0]
+    # trailing means over 2: 1 (ep 2), 3 (ep 3), 5 (ep 4), 3.5 (ep 5)
+    assert first_step_at(steps, returns, 3.0, window=2) == 30
+    assert first_step_at(steps, returns, 5.0, window=2) == 40
+    assert first_step_at(steps, returns, 5.1, window=2) is None  # never
+    assert first_step_at(steps, returns, -1.0, window=2) == 20  # at once: the first full window
+    assert first_step_at(steps[:1], returns[:1], 0.0, window=2) is None  # fewer episodes than the window
+    with pytest.raises(ValueError):
+        first_step_at(steps, returns[:3], 1.0)
+

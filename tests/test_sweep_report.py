@@ -58,8 +58,8 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     folder, _, _ = sweep
     result = run_script(folder, "evaluate.py", "report", "--runs", "results", "--out", "report", "--window", 5)
     out = folder / "report"
-    for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv",
-                 "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
+    for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv", "time_to_expert.md",
+                 "time_to_expert.csv", "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     assert (out / "reward_curves.png").read_bytes()[:4] == b"\x89PNG"
     assert "0 run(s) skipped" in result.stdout
