@@ -30,7 +30,7 @@ from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, R
 from common.files import InputError, save_torch, write_json_atomic
 
 SCRIPT = os.path.basename(__file__)
-CHECKPOINT_FORMAT = 3  # 3: the GAIL scripts' indicator at 10 in D's inputs and R^E over real states; 2: SeedSequence reseeds, the indicator
+CHECKPOINT_FORMAT = 4  # 4: train_time_s; 3: the GAIL scripts' indicator at 10 and R^E over real states; 2: SeedSequence reseeds
 
 
 @dataclass

@@ -34,7 +34,7 @@ from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, R
 from common.files import InputError, save_torch, write_json_atomic
 
 SCRIPT = os.path.basename(__file__)
-CHECKPOINT_FORMAT = 3  # 3: the GAIL scripts' indicator at 10 in D's inputs and R^E over real states; 2: SeedSequence reseeds, the indicator
+CHECKPOINT_FORMAT = 4  # 4: train_time_s; 3: the GAIL scripts' indicator at 10 and R^E over real states; 2: SeedSequence reseeds
 
 
 @dataclass
@@ -500,14 +500,14 @@ def main(args: Args) -> None:
 
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
                 "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer, "disc_optimizer": disc_optimizer}  # fmt: skip
-    state = {"global_step": 0, "episode": 0, "reseeds": 0, "training_returns": [], "exploration_weight": exploration_weight}
+    state = {"global_step": 0, "episode": 0, "reseeds": 0, "training_returns": [], "exploration_weight": exploration_weight, "train_time_s": 0.0}
     if checkpoint is not None:
         for key, module in networks.items():
             module.load_state_dict(checkpoint[key])
         rb.load_state_dict(checkpoint["replay_buffer"])
         state = {key: checkpoint[key] for key in state}
         experiment.restore_rng_state(checkpoint["rng"], env, args.seed)
-    global_step, exploration_weight, training_returns = state["global_step"], state["exploration_weight"], state["training_returns"]
+    global_step, exploration_weight, training_returns, segment_start = state["global_step"], state["exploration_weight"], state["training_returns"], time.time()
     logs = RunLogs(run_dir, ["episode", "global_step", "return", "length", "exploration_weight"], checkpoint)
     guard = NaNGuard(device, checkpoint_path)
     zero = torch.zeros((), device=device)
@@ -524,7 +524,7 @@ def main(args: Args) -> None:
         writer.flush()
         save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
                     "replay_buffer": rb.state_dict(), **state, "global_step": global_step, "exploration_weight": exploration_weight,
-                    "rng": experiment.rng_state(env)}, checkpoint_path)  # fmt: skip
+                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env)}, checkpoint_path)  # fmt: skip
         guard.last_good_step = global_step
 
     def reset_env():
@@ -637,6 +637,7 @@ def main(args: Args) -> None:
 
     if global_step != last_checkpoint_step or checkpoint is None:
         save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
+    train_time_s = state["train_time_s"] + time.time() - segment_start
     experiment.catch_stop_signals(False)
     console.close()
     logs.close()
@@ -650,6 +651,7 @@ def main(args: Args) -> None:
         returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, video_folder=video_folder, video_prefix="final")
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
         report["convergence_episode"] = evaluate.convergence_episode(training_returns)
+        report["train_time_s"] = train_time_s
         report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick
         write_json_atomic(os.path.join(run_dir, "eval.json"), report)
         writer.add_scalar("eval/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)

@@ -88,6 +88,7 @@ def test_a_short_run_writes_every_output(tiny_experts, script, env_id):
     assert report["expert_mean_return"] == pytest.approx(meta["expert_mean_return"])
     assert 0 <= report["expert_surpassing_rate"] <= 100 and report["reward_sd"] >= 0
     assert report["mean_return"] == pytest.approx(np.mean(report["returns"]))
+    assert 0 < report["train_time_s"] < 300  # the training wall time, for the report's time to expert
     assert "P_E" in result.stdout
 
 
