@@ -2,10 +2,11 @@
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
-from conftest import assert_input_error, only_run, run_script
+from conftest import ROOT, assert_input_error, only_run, run_script
 
 from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
 
@@ -189,3 +190,23 @@ def test_absorbing_check_reads_a_gail_checkpoint_and_refuses_others(tiny_experts
     assert lines[0].startswith("step 300;") and [line.split(":")[0].strip() for line in lines[1:]] == ["expert", "policy", "s_abs"]
     (tmp_path / "bad.pt").write_bytes(b"garbage")
     assert_input_error(run_script(tmp_path, "benchmarks/absorbing_check.py", "--checkpoint", tmp_path / "bad.pt", check=False), "--checkpoint")
+
+
+def test_every_committed_report_regenerates_from_its_committed_runs(tmp_path):
+    # the committed results parse, and each results/<name>/report is what `evaluate.py report` makes of them
+    result = run_script(tmp_path, "benchmarks/reports.py", "--check", check=False)
+    assert result.returncode == 0 and "all up to date" in result.stdout, result.stdout + result.stderr
+
+
+def test_the_report_check_names_a_stale_or_missing_file(tmp_path):
+    import shutil
+
+    shutil.copytree(os.path.join(ROOT, "results", "table2"), tmp_path / "results" / "table2")
+    report_dir = tmp_path / "results" / "table2" / "report"
+    (report_dir / "summary.md").write_text("stale\n")
+    (report_dir / "time_to_expert.csv").unlink()
+    result = run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results", "--check", check=False)
+    assert result.returncode == 1
+    assert "summary.md: differs" in result.stdout and "time_to_expert.csv: not committed" in result.stdout
+    run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results")  # rewriting makes it pass again
+    assert run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results", "--check").returncode == 0
