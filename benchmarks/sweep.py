@@ -29,6 +29,7 @@ FIXED, ADAPTIVE, PPO = "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo
 
 # name -> (script, flags). The paper's tables and figures as named presets.
 CONFIGS = {
+    "plain": (FIXED, "--exploration-weight 0"),
     "fixed": (FIXED, ""),
     "adaptive": (ADAPTIVE, ""),
     "adaptive_unbounded": (ADAPTIVE, "--max-weight-change inf"),
@@ -40,7 +41,7 @@ CONFIGS = {
 PRESETS = {
     "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive"],  # Table II: P_E of the five methods
     "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
-    "ablation": ["fixed", "adaptive_unbounded", "adaptive"],  # Table III
+    "ablation": ["plain", "fixed", "adaptive_unbounded", "adaptive"],  # Table III, with plain TD3-SAC-GAIL (w = 0) added
 }
 
 
