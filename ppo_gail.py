@@ -3,7 +3,8 @@
 GAIL's discriminator D gives the imitation reward R^I, and PPO learns from it: vectorised envs, GAE,
 the clipped surrogate and observation normalisation, with CleanRL's `ppo_continuous_action.py`
 defaults (the PPO paper's MuJoCo settings). D is the TD3-SAC scripts' discriminator: the same
-expert-statistics input standardisation, gradient penalty, loss and `--reward-type` choices.
+expert-statistics input standardisation, loss and `--reward-type` choices; their gradient penalty is
+a flag (`--gradient-penalty 10`), off by default, as in the `imitation` library's GAIL.
 
     python ppo_gail.py --env-id Hopper-v5
     python ppo_gail.py --env-id Hopper-v5 --total-timesteps 2000000 --num-envs 4
@@ -114,8 +115,9 @@ class Args:
     """passes of the discriminator over each rollout, before R^I is computed"""
     disc_batch_size: int = 256
     """rollout pairs per discriminator update, with as many expert pairs"""
-    gradient_penalty: float = 10.0
-    """lambda_gp, the weight of the gradient penalty on interpolates (0: off)"""
+    gradient_penalty: float = 0.0
+    """lambda_gp, the weight of the TD3-SAC scripts' gradient penalty on interpolates (0: off, the default: with
+    8 D updates per 2048 steps, against one per step there, lambda_gp 10 slowed learning; docs/algorithm.md §10)"""
     reward_type: Literal["gail", "airl"] = "gail"
     """R^I: gail = -log(1 - D) (GAIL's, and imitation's), airl = log D - log(1 - D)"""
     reseed_every: int = 10
