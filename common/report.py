@@ -251,9 +251,9 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
     def expert_line(axis, env_id):
         expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
         axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean (R̄_e)")
-        yardstick = next((r["expert_policy_returns"] for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]), None)
-        if yardstick:  # the expert policy's own test mean, under the same protocol
-            axis.axhline(float(np.mean(yardstick)), color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
+        yardstick = next((r["mean_return"] for r in rows if r["env_id"] == env_id and r["config"] == EXPERT_POLICY_ROW), None)
+        if yardstick is not None:  # the expert policy's own test mean (summarize's row), under the same protocol
+            axis.axhline(yardstick, color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
         low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
         axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
 

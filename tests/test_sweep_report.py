@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -199,8 +200,6 @@ def test_every_committed_report_regenerates_from_its_committed_runs(tmp_path):
 
 
 def test_the_report_check_names_a_stale_or_missing_file(tmp_path):
-    import shutil
-
     shutil.copytree(os.path.join(ROOT, "results", "table2"), tmp_path / "results" / "table2")
     report_dir = tmp_path / "results" / "table2" / "report"
     (report_dir / "summary.md").write_text("stale\n")
