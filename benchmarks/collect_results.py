@@ -2,11 +2,16 @@
 into a results folder that is committed: config.json, episodes.csv, evals.csv and eval.json, never the
 checkpoints, models, logs or event files. Unfinished runs are left where they are.
 
+An adaptive run's controller trace (the `adapt/*` scalars: g^_t, g_t, the imitation gap and w, one row per
+controller update) is read from its tensorboard event files, which are too large to commit, and written
+as a small controller.csv beside the others; `evaluate.py report` plots the gap from it.
+
     python benchmarks/collect_results.py --source sweeps/imitation --dest results/imitation
 """
 
 from __future__ import annotations
 
+import csv
 import glob
 import os
 import shutil
@@ -15,6 +20,8 @@ from dataclasses import dataclass
 import tyro
 
 SMALL_FILES = ("config.json", "episodes.csv", "evals.csv", "eval.json")
+CONTROLLER_TAGS = {"adapt/progress": "progress", "adapt/signal": "signal", "adapt/gap": "imitation_gap",
+                   "adapt/exploration_weight": "exploration_weight"}  # fmt: skip
 
 
 @dataclass
@@ -23,6 +30,28 @@ class Args:
     """the sweep's working folder (benchmarks/sweep.py --results)"""
     dest: str
     """the committed results folder"""
+
+
+def controller_trace(run_dir: str) -> list[dict]:
+    """The controller's scalars from a run's event files, one row per step, in step order. A resumed run has
+    one file per segment (named by its start time); where segments overlap, the later one is kept."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    rows: dict[int, dict] = {}
+    for path in sorted(glob.glob(os.path.join(run_dir, "events.out.tfevents.*"))):
+        events = EventAccumulator(path, size_guidance={"scalars": 0})
+        events.Reload()
+        for tag in set(CONTROLLER_TAGS) & set(events.Tags()["scalars"]):
+            for event in events.Scalars(tag):
+                rows.setdefault(event.step, {"global_step": event.step})[CONTROLLER_TAGS[tag]] = event.value
+    return [rows[step] for step in sorted(rows) if len(rows[step]) == len(CONTROLLER_TAGS) + 1]
+
+
+def write_controller_csv(rows: list[dict], path: str) -> None:
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=["global_step", *CONTROLLER_TAGS.values()], lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def main(args: Args) -> None:
@@ -36,6 +65,9 @@ def main(args: Args) -> None:
         for name in SMALL_FILES:
             if os.path.exists(os.path.join(run_dir, name)):
                 shutil.copy2(os.path.join(run_dir, name), os.path.join(target, name))
+        trace = controller_trace(run_dir)
+        if trace:
+            write_controller_csv(trace, os.path.join(target, "controller.csv"))
         copied += 1
     print(f"{copied} finished runs copied from {args.source} to {args.dest}")
 

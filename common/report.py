@@ -1,7 +1,8 @@
 """`python evaluate.py report`: the paper's tables and plots from a folder of runs, mu +- sigma over seeds.
 
-Everything is recomputed from the runs' raw files (config.json, episodes.csv, evals.csv, eval.json),
-so the report regenerates from committed results."""
+Everything is recomputed from the runs' raw files (config.json, episodes.csv, evals.csv, eval.json, and an
+adaptive run's controller.csv from benchmarks/collect_results.py), so the report regenerates from committed
+results."""
 
 from __future__ import annotations
 
@@ -79,9 +80,22 @@ def read_run(run_dir: str) -> dict:
             eval_returns = [float(row["mean_return"]) for row in eval_rows]
         except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
             raise InputError(f"{evals_path}: unreadable ({type(error).__name__}: {error})") from None
+    gap_steps, gaps = [], []
+    controller_path = os.path.join(run_dir, "controller.csv")
+    if os.path.exists(controller_path):  # an adaptive run's controller trace; optional
+        try:
+            with open(controller_path, newline="") as file:
+                trace = list(csv.DictReader(file))
+            gap_steps = [int(row["global_step"]) for row in trace]
+            gaps = [float(row["imitation_gap"]) for row in trace]
+        except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+            raise InputError(f"{controller_path}: unreadable ({type(error).__name__}: {error})") from None
+    threshold = config.get("gap_threshold") if config.get("controller") == "gap" else None
+    threshold = float(threshold) if isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold) else None
     return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
             "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
+            "gap_steps": gap_steps, "gaps": gaps, "gap_threshold": threshold,
             "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)], "train_time_s": train_time}  # fmt: skip
 
 
@@ -274,13 +288,19 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         axis.legend(fontsize=7)
     save(figure, "reward_curves.png")
 
-    # the periodic test return and w against env steps: mean +- SD over seeds, on the steps all seeds reached
+    # the periodic test return, w and the controller's imitation gap against env steps: mean +- SD over
+    # seeds, on the steps all seeds reached
     for keys, name, title, ylabel in ((("eval_steps", "eval_returns"), "test_return.png", "Deterministic test return (--eval-every)", "test return"),
-                                      (("steps", "weights"), "exploration_weight.png", "Exploration weight w", "w")):  # fmt: skip
+                                      (("steps", "weights"), "exploration_weight.png", "Exploration weight w", "w"),
+                                      (("gap_steps", "gaps"), "imitation_gap.png", "The controller's imitation gap Γ", "Γ")):  # fmt: skip
         if not any(r[keys[0]] for r in runs):
             continue
         figure, axes = panels(f"{title} against env steps, mean ± SD over seeds")
         for axis, env_id in zip(axes, envs):
+            if not any(r[keys[0]] for r in runs if r["env_id"] == env_id):  # e.g. no controller trace for this env
+                axis.text(0.5, 0.5, "not in these runs", ha="center", va="center", transform=axis.transAxes, color="gray")
+                axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
+                continue
             for config in configs:
                 series = [(np.asarray(r[keys[0]], dtype=np.float64), np.asarray(r[keys[1]], dtype=np.float64))
                           for r in runs if r["env_id"] == env_id and r["config"] == config and r[keys[0]]]  # fmt: skip
@@ -296,6 +316,11 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                 axis.fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
             if keys[1] == "eval_returns":
                 expert_line(axis, env_id)
+            thresholds = sorted({r["gap_threshold"] for r in runs if r["env_id"] == env_id and r["gaps"] and r["gap_threshold"] is not None})
+            if keys[1] == "gaps" and thresholds:  # below Γ* the gap controller lowers w whatever the progress
+                for threshold in thresholds:
+                    axis.axhline(threshold, color="black", linestyle="--", linewidth=1)
+                axis.plot([], [], color="black", linestyle="--", linewidth=1, label="Γ* (gap controller)")
             axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
             axis.legend(fontsize=7)
         save(figure, name)

@@ -92,6 +92,48 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     assert "| Hopper-v5 |" in table2 and "(n=2)" in table2
 
 
+def test_collect_writes_the_controller_trace_and_the_report_plots_the_gap(sweep, tmp_path):
+    folder, _, _ = sweep
+    run_script(folder, "benchmarks/collect_results.py", "--source", "results", "--dest", tmp_path / "collected")
+    traces = sorted((tmp_path / "collected").glob("Hopper-v5/*/seed_*/runs/*/controller.csv"))
+    assert {t.parts[-5] for t in traces} == {"adaptive"} and len(traces) == 2  # the fixed script has no controller
+    assert not list((tmp_path / "collected").rglob("events.out.tfevents.*"))
+    with open(traces[0], newline="") as file:
+        rows = list(csv.DictReader(file))
+    # --adapt-window 50 after --learning-starts 100: an update every 50 steps once 2K transitions exist
+    assert [int(r["global_step"]) for r in rows] == [200, 250, 300]
+    assert all(float(r["imitation_gap"]) >= 0 and 0 <= float(r["exploration_weight"]) <= 0.5 for r in rows)
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", tmp_path / "collected", "--out", tmp_path / "out", "--window", 5)
+    assert "imitation_gap.png" in result.stdout and (tmp_path / "out" / "imitation_gap.png").read_bytes()[:4] == b"\x89PNG"
+    traces[0].write_text("global_step,progress\n200,oops\n")
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", tmp_path / "collected", "--out", tmp_path / "out")
+    assert "1 run(s) skipped" in result.stdout and "controller.csv: unreadable" in result.stdout
+
+
+def test_the_controller_trace_of_a_resumed_run_keeps_the_later_segment(tmp_path):
+    # a resumed run writes one event file per segment; steps logged again after the resume replace the first
+    import sys
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    from collect_results import controller_trace
+
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    for start, steps, value in ((1000, (1000, 2000, 3000), 0.1), (2000, (2000, 3000, 4000), 0.2)):
+        writer = SummaryWriter(log_dir=str(tmp_path / f"segment_{start}"))
+        for step in steps:
+            for tag in ("adapt/progress", "adapt/signal", "adapt/gap", "adapt/exploration_weight"):
+                writer.add_scalar(tag, value, step)
+        writer.close()
+        (written,) = (tmp_path / f"segment_{start}").iterdir()
+        written.rename(run_dir / f"events.out.tfevents.{start}.host")  # named by the segment's start, as tensorboard does
+    rows = controller_trace(str(run_dir))
+    assert [r["global_step"] for r in rows] == [1000, 2000, 3000, 4000]
+    assert [r["imitation_gap"] for r in rows] == pytest.approx([0.1, 0.2, 0.2, 0.2])
+
+
 def test_report_counts_a_run_missing_its_eval(sweep, tmp_path):
     folder, _, _ = sweep
     (run_dir,) = (folder / "results" / "Hopper-v5" / "fixed" / "seed_1" / "runs").glob("*")
