@@ -230,7 +230,12 @@ def test_absorbing_check_reads_a_gail_checkpoint_and_refuses_others(tiny_experts
                "--eval-every", 0, "--eval-episodes", 0, "--torch-threads", 1, "--exp-name", "abs_check")  # fmt: skip
     result = run_script(folder, "benchmarks/absorbing_check.py", "--checkpoint", only_run(folder, "abs_check") / "checkpoint.pt")
     lines = result.stdout.splitlines()
-    assert lines[0].startswith("step 300;") and [line.split(":")[0].strip() for line in lines[1:]] == ["expert", "policy", "s_abs"]
+    assert lines[0].startswith("step 300;") and [line.split(":")[0].strip() for line in lines[1:]] == ["expert", "policy", "s_abs", "gap"]
+    gamma = float(lines[-1].split("Gamma ")[1].split()[0])
+    per_dimension = [float(x) for x in lines[-1].split("alone:")[1].split(",")]
+    assert len(per_dimension) == 3 and min(per_dimension) >= 0  # Hopper has 3 action dimensions
+    # Gamma is the variance-weighted mean of the per-dimension gaps, so it lies between them (to the print's 0.01)
+    assert min(per_dimension) - 0.01 <= gamma <= max(per_dimension) + 0.01
     (tmp_path / "bad.pt").write_bytes(b"garbage")
     assert_input_error(run_script(tmp_path, "benchmarks/absorbing_check.py", "--checkpoint", tmp_path / "bad.pt", check=False), "--checkpoint")
 
