@@ -366,8 +366,9 @@ def next_exploration_weight(weight: float, progress: float, *, target_progress: 
                             max_change: float, min_weight: float, max_weight: float, gap: Optional[float] = None,
                             gap_threshold: float = 0.75) -> float:  # fmt: skip
     """w_{t+1} = clip(w_t + clip(eta_w g_t, -delta_w, delta_w), w_min, w_max); gap=None is the paper's rule."""
-    if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0):
-        raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0")
+    if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0
+                                    and min_weight <= max_weight):  # fmt: skip
+        raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0, w_min <= w_max")
     if gap is not None and not (math.isfinite(gap) and 0 < gap_threshold < math.inf):
         raise ValueError("next_exploration_weight needs a finite gap and 0 < gap_threshold < inf")
     change = adaptation_rate * learning_signal(progress, target_progress, gap, gap_threshold)

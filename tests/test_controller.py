@@ -121,7 +121,8 @@ def test_learning_progress_is_scale_safe_and_flattens_its_windows():
 
 
 @pytest.mark.parametrize("bad", [dict(weight=math.nan), dict(weight=math.inf), dict(max_change=math.nan),
-                                 dict(adaptation_rate=math.nan), dict(adaptation_rate=math.inf), dict(target_progress=0.0)])  # fmt: skip
+                                 dict(adaptation_rate=math.nan), dict(adaptation_rate=math.inf), dict(target_progress=0.0),
+                                 dict(min_weight=0.6, max_weight=0.5), dict(min_weight=math.nan)])  # fmt: skip
 def test_next_exploration_weight_rejects_arguments_it_cannot_step_with(bad):
     arguments = {**DEFAULTS, "weight": 0.1, **bad}
     with pytest.raises(ValueError):
