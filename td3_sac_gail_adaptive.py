@@ -358,6 +358,10 @@ def learning_signal(progress: float, target_progress: float, gap: Optional[float
     Given the imitation gap Gamma [choice]: the paper's g_t while the policy is far from the expert
     (Gamma >= Gamma*), so that a stall there still raises w, and -1 near the expert, so that a stable
     policy gets more imitation, however flat its progress."""
+    if math.isnan(progress) or not 0 < target_progress < math.inf:
+        raise ValueError("learning_signal needs a non-NaN progress and 0 < p* < inf")
+    if gap is not None and not (math.isfinite(gap) and 0 < gap_threshold < math.inf):
+        raise ValueError("learning_signal needs a finite gap and 0 < gap_threshold < inf")
     signal = math.tanh((target_progress - progress) / target_progress)
     return signal if gap is None or gap >= gap_threshold else -1.0
 
@@ -369,8 +373,6 @@ def next_exploration_weight(weight: float, progress: float, *, target_progress: 
     if math.isnan(progress) or not (math.isfinite(weight + adaptation_rate) and 0 < target_progress < math.inf and max_change >= 0
                                     and min_weight <= max_weight):  # fmt: skip
         raise ValueError("next_exploration_weight needs a non-NaN progress, finite w and eta_w, 0 < p* < inf, delta_w >= 0, w_min <= w_max")
-    if gap is not None and not (math.isfinite(gap) and 0 < gap_threshold < math.inf):
-        raise ValueError("next_exploration_weight needs a finite gap and 0 < gap_threshold < inf")
     change = adaptation_rate * learning_signal(progress, target_progress, gap, gap_threshold)
     change = max(-max_change, min(max_change, change))
     return float(max(min_weight, min(max_weight, weight + change)))

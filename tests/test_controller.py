@@ -49,6 +49,14 @@ def test_inf_removes_the_step_bound():
     assert next_exploration_weight(0.49, -1.0, **unbounded) == 0.5  # the bounds still hold
 
 
+@pytest.mark.parametrize("bad", [dict(progress=math.nan), dict(target_progress=0.0), dict(target_progress=math.inf),
+                                 dict(gap=math.nan), dict(gap=math.inf), dict(gap=0.5, gap_threshold=0.0)])  # fmt: skip
+def test_learning_signal_rejects_what_it_cannot_read(bad):
+    arguments = {"progress": 0.0, "target_progress": 0.1, **bad}
+    with pytest.raises(ValueError, match="learning_signal needs"):
+        learning_signal(**arguments)
+
+
 def test_learning_signal_direction_and_range():
     assert learning_signal(0.0, 0.1) == pytest.approx(math.tanh(1.0))
     assert learning_signal(0.1, 0.1) == 0.0
