@@ -70,26 +70,8 @@ def read_run(run_dir: str) -> dict:
         expert_policy_returns = []
     train_time = report.get("train_time_s")  # the training wall time, where the script records it; optional
     train_time = float(train_time) if isinstance(train_time, (int, float)) and not isinstance(train_time, bool) and math.isfinite(train_time) else None
-    eval_steps, eval_returns = [], []
-    evals_path = os.path.join(run_dir, "evals.csv")
-    if os.path.exists(evals_path):  # the periodic tests of --eval-every; optional
-        try:
-            with open(evals_path, newline="") as file:
-                eval_rows = list(csv.DictReader(file))
-            eval_steps = [int(row["global_step"]) for row in eval_rows]
-            eval_returns = [float(row["mean_return"]) for row in eval_rows]
-        except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
-            raise InputError(f"{evals_path}: unreadable ({type(error).__name__}: {error})") from None
-    gap_steps, gaps = [], []
-    controller_path = os.path.join(run_dir, "controller.csv")
-    if os.path.exists(controller_path):  # an adaptive run's controller trace; optional
-        try:
-            with open(controller_path, newline="") as file:
-                trace = list(csv.DictReader(file))
-            gap_steps = [int(row["global_step"]) for row in trace]
-            gaps = [float(row["imitation_gap"]) for row in trace]
-        except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
-            raise InputError(f"{controller_path}: unreadable ({type(error).__name__}: {error})") from None
+    eval_steps, eval_returns = _read_series(os.path.join(run_dir, "evals.csv"), "mean_return")  # --eval-every's tests
+    gap_steps, gaps = _read_series(os.path.join(run_dir, "controller.csv"), "imitation_gap")  # an adaptive run's trace
     threshold = config.get("gap_threshold") if config.get("controller") == "gap" else None
     threshold = float(threshold) if isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold) else None
     return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
@@ -97,6 +79,18 @@ def read_run(run_dir: str) -> dict:
             "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
             "gap_steps": gap_steps, "gaps": gaps, "gap_threshold": threshold,
             "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)], "train_time_s": train_time}  # fmt: skip
+
+
+def _read_series(path: str, column: str) -> tuple[list[int], list[float]]:
+    """global_step and one column of an optional per-step CSV of a run; empty where the file is absent."""
+    if not os.path.exists(path):
+        return [], []
+    try:
+        with open(path, newline="") as file:
+            rows = list(csv.DictReader(file))
+        return [int(row["global_step"]) for row in rows], [float(row[column]) for row in rows]
+    except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+        raise InputError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
 
 
 def collect_runs(root: str) -> tuple[list[dict], list[str]]:
