@@ -349,7 +349,10 @@ def imitation_gap(policy_actions, expert_actions, action_scale) -> float:
     policy, expert = (torch.as_tensor(x, dtype=torch.float64) for x in (policy_actions, expert_actions))
     if not (policy.ndim == 2 and policy.shape == expert.shape and policy.numel() and torch.isfinite(torch.cat([policy, expert])).all()):
         raise ValueError("imitation_gap needs finite (N, |A|) policy and expert actions of one shape, N >= 1")
-    variance = expert.var(0, correction=0).clamp(min=1e-12).maximum((0.05 * torch.as_tensor(action_scale, dtype=torch.float64)) ** 2)
+    scale = torch.as_tensor(action_scale, dtype=torch.float64)
+    if not (scale.numel() in (1, expert.shape[1]) and torch.isfinite(scale).all() and (scale > 0).all()):
+        raise ValueError("imitation_gap needs a positive, finite action_scale: one value or one per action dimension")
+    variance = expert.var(0, correction=0).clamp(min=1e-12).maximum((0.05 * scale.reshape(-1)) ** 2)
     return float(((policy - expert) ** 2).mean(0).sum() / variance.sum())
 
 
@@ -455,7 +458,7 @@ def main(args: Args) -> None:
     video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim)  # s without the indicator
+    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # s without the indicator
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
     video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
@@ -615,6 +618,7 @@ def main(args: Args) -> None:
         # adaptive controller: every K steps, once 2K transitions exist after learning_starts
         if global_step - learning_starts >= 2 * adapt_window and (global_step - learning_starts) % adapt_window == 0:
             window_index = (global_step - learning_starts) // adapt_window
+            guard.check()  # a NaN is named (and its step) before the controller meets it
             exploration_weight, controller_log = adapt(args, rb, disc, actor, exploration_weight, expert_obs, expert_actions, window_index)
             log_controller(writer, global_step, *controller_log, exploration_weight)
 

@@ -355,7 +355,7 @@ def main(args: Args) -> None:
     video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim)  # s without the indicator
+    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # s without the indicator
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
     video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")

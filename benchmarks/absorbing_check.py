@@ -48,7 +48,7 @@ def absorbing_check(args: Args) -> dict:
     module = importlib.import_module(script[: -len(".py")])
     env = module.make_env(run_args["env_id"])
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    expert = load_experts_for(run_args["expert_path"], run_args["env_id"], obs_dim - 1, act_dim)
+    expert = load_experts_for(run_args["expert_path"], run_args["env_id"], obs_dim - 1, act_dim, env.action_space)
     expert_obs = torch.as_tensor(np.pad(expert["observations"], ((0, 0), (0, 1))))
     expert_actions = torch.as_tensor(expert["actions"])
     disc = module.Discriminator(expert_obs, expert_actions, run_args["disc_hidden_dim"])

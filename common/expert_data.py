@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from typing import Optional
 
 import numpy as np
@@ -65,7 +66,8 @@ def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
         raw["episode_returns"] = np.add.reduceat(rewards, starts.astype(np.int64))  # the sum over each episode
 
 
-def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None) -> dict[str, np.ndarray]:
+def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None,
+                 action_bounds: Optional[tuple] = None) -> dict[str, np.ndarray]:  # fmt: skip
     """Load and check an experts .npz. Raises InputError naming the file and the problem.
 
     With env_id, a sidecar .json beside the file that names another environment is refused: Walker2d
@@ -81,15 +83,30 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
         with np.load(path, allow_pickle=False) as npz:
             raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, *OTHER_TOOLS_KEYS) if key in npz.files}
     except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
-        raise InputError(f"{path}: cannot read experts file ({type(error).__name__}: {error})") from None
+        raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
     for key, value in raw.items():
         if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
             raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
-    return check_experts(path, raw, obs_dim, act_dim, env_id)
+    return check_experts(path, raw, obs_dim, act_dim, env_id, action_bounds)
+
+
+def _format_hint(path: str) -> str:
+    """What an unreadable experts file is, from its first bytes, where another format is recognised."""
+    try:
+        with open(path, "rb") as file:
+            head = file.read(8)
+    except OSError:
+        return ""
+    formats = {b"\x93NUMPY": "a single .npy array, not an .npz of named arrays", b"\x89HDF": "an HDF5 file (D4RL or Minari's data file), not an .npz",
+               b"\x80": "a pickle, which is not read for safety; save the arrays with numpy.savez"}  # fmt: skip
+    for magic, name in formats.items():
+        if head.startswith(magic):
+            return f": it is {name}"
+    return ""
 
 
 def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] = None, act_dim: Optional[int] = None,
-                  env_id: Optional[str] = None) -> dict[str, np.ndarray]:  # fmt: skip
+                  env_id: Optional[str] = None, action_bounds: Optional[tuple] = None) -> dict[str, np.ndarray]:  # fmt: skip
     """The contract's arrays from raw ones, derived where other conventions give them, converted and checked."""
     derive_episode_arrays(path, raw)
     missing = [key for key in EXPERT_KEYS if key not in raw]
@@ -111,8 +128,8 @@ def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] 
     if observations.ndim != 2 or actions.ndim != 2:
         raise InputError(f"{path}: observations and actions must be 2-D, got {observations.shape} and {actions.shape}")
     num_transitions = observations.shape[0]
-    if num_transitions == 0:
-        raise InputError(f"{path}: experts file holds no transitions")
+    if num_transitions < 2:  # D's input statistics need two samples at least
+        raise InputError(f"{path}: experts file holds {num_transitions} transition(s); it needs at least 2")
     if data["next_observations"].shape != observations.shape:
         raise InputError(f"{path}: next_observations {data['next_observations'].shape} != observations {observations.shape}")
     if actions.shape[0] != num_transitions or data["terminations"].shape[0] != num_transitions:
@@ -132,7 +149,9 @@ def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] 
             raise InputError(f"{path}: {key} must hold whole numbers")
         data[key] = values.astype(np.int64)
     lengths, starts = data["episode_lengths"], data["episode_starts"]
-    if np.any(lengths < 1) or lengths.sum() != num_transitions:
+    if np.any(lengths < 1):
+        raise InputError(f"{path}: episode_lengths holds {int(np.sum(lengths < 1))} episode(s) shorter than 1 step")
+    if lengths.sum() != num_transitions:
         raise InputError(f"{path}: episode_lengths sum to {lengths.sum()}, not the {num_transitions} transitions")
     if not np.array_equal(starts, np.concatenate([[0], np.cumsum(lengths)[:-1]])):
         raise InputError(f"{path}: episode_starts do not match episode_lengths")
@@ -141,20 +160,39 @@ def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] 
             raise InputError(f"{path}: {key} holds NaN or inf")
     if not np.all((data["terminations"] == 0) | (data["terminations"] == 1)):
         raise InputError(f"{path}: terminations must be 0 or 1 (or booleans)")
+    last_steps = np.zeros(num_transitions, dtype=bool)
+    last_steps[starts + lengths - 1] = True
+    if np.any((data["terminations"] == 1) & ~last_steps):  # an absorbing state would follow a step that the episode goes on from
+        first = int(np.flatnonzero((data["terminations"] == 1) & ~last_steps)[0])
+        raise InputError(f"{path}: transition {first} terminates, but it is not the last step of its episode")
     if obs_dim is not None and observations.shape[1] != obs_dim:
         raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
     if act_dim is not None and actions.shape[1] != act_dim:
         raise InputError(f"{path}: actions have dimension {actions.shape[1]}, the environment's have {act_dim}")
-    sidecar_env = _sidecar_env_id(path)
+    if action_bounds is not None:
+        data["actions"] = _clip_to_bounds(path, actions, *action_bounds)
+    sidecar_path = os.path.splitext(path)[0] + ".json"
+    sidecar = read_json_object(sidecar_path)
+    sidecar_env = sidecar.get("env_id") if isinstance(sidecar.get("env_id"), str) else None
     if env_id is not None and sidecar_env not in (None, env_id):
         raise InputError(f"{path}: experts were made for {sidecar_env} (its .json says so), not {env_id}")
+    sidecar_mean, data_mean = sidecar.get("expert_mean_return"), float(data["episode_returns"].mean())
+    if isinstance(sidecar_mean, (int, float)) and not math.isclose(sidecar_mean, data_mean, rel_tol=1e-6, abs_tol=1e-6):
+        raise InputError(f"{sidecar_path}: expert_mean_return {sidecar_mean:.6g} is not the mean episode return {data_mean:.6g} of {path}")
     return data
 
 
-def _sidecar_env_id(path: str) -> Optional[str]:
-    """The env_id in the .json beside an experts .npz; None where there is no readable one."""
-    env_id = read_json_object(os.path.splitext(path)[0] + ".json").get("env_id")
-    return env_id if isinstance(env_id, str) else None
+def _clip_to_bounds(path: str, actions: np.ndarray, low, high) -> np.ndarray:
+    """Expert actions beyond the action bounds (a tool that stores its policy's unclipped samples) are
+    clipped to them, as the environment clipped them when it stepped; a note says how many."""
+    low, high = np.broadcast_to(np.asarray(low, np.float32), actions.shape[1:]), np.broadcast_to(np.asarray(high, np.float32), actions.shape[1:])
+    outside = (actions < low) | (actions > high)
+    if not outside.any():
+        return actions
+    excess = float(np.max(np.maximum(actions - high, low - actions)))
+    print(f"note: {path}: {int(outside.any(axis=1).sum())} of {len(actions)} expert actions lie outside the action bounds "
+          f"(by up to {excess:.3g}); they are clipped to them, as the environment clips them", file=sys.stderr)  # fmt: skip
+    return np.clip(actions, low, high)
 
 
 def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Optional[int] = None, act_dim: Optional[int] = None) -> float:
@@ -228,7 +266,8 @@ def looks_like_minari(expert_path: str) -> bool:
     return os.path.isdir(expert_path) or (not os.path.exists(expert_path) and not expert_path.endswith(".npz"))
 
 
-def load_minari_experts(spec: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None):
+def load_minari_experts(spec: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None,
+                        action_bounds: Optional[tuple] = None):  # fmt: skip
     """A local Minari dataset, by its path or by its id in the local Minari root, as the contract's arrays.
     Each episode's observations (n + 1 of them) give the n transitions' s and s'."""
     minari = import_minari(f"--expert-path {spec}")
@@ -256,7 +295,7 @@ def load_minari_experts(spec: str, obs_dim: Optional[int] = None, act_dim: Optio
            "terminations": np.concatenate([np.asarray(e.terminations, dtype=np.float32) for e in episodes]),
            "episode_returns": np.array([float(np.sum(e.rewards)) for e in episodes]),
            "episode_lengths": lengths, "episode_starts": np.concatenate([[0], np.cumsum(lengths)[:-1]])}  # fmt: skip
-    return check_experts(spec, raw, obs_dim, act_dim)
+    return check_experts(spec, raw, obs_dim, act_dim, action_bounds=action_bounds)
 
 
 def save_minari(dataset_id: str, env_id: str, dataset: dict[str, np.ndarray], description: str, overwrite: bool = False) -> str:
@@ -283,11 +322,16 @@ def save_minari(dataset_id: str, env_id: str, dataset: dict[str, np.ndarray], de
     return os.path.dirname(created.spec.data_path)
 
 
-def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int) -> dict[str, np.ndarray]:
+def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int, action_space=None) -> dict[str, np.ndarray]:
     """load_experts for a training script: a Minari dataset by path or id, or an npz; a missing file gets
-    the generate_experts.py command that makes it."""
+    the generate_experts.py command that makes it. With the env's Box `action_space`, expert actions
+    beyond its bounds are clipped to them."""
+    bounds = None if action_space is None else (action_space.low, action_space.high)
     if looks_like_minari(expert_path):
-        return load_minari_experts(expert_path, obs_dim, act_dim, env_id)
+        npz_beside = os.path.normpath(expert_path) + ".npz"
+        if os.path.isdir(expert_path) and os.path.isfile(npz_beside) and not os.path.isdir(os.path.join(expert_path, "data")):
+            raise InputError(f"--expert-path {expert_path}: a folder that is no Minari dataset; did you mean {npz_beside}?")
+        return load_minari_experts(expert_path, obs_dim, act_dim, env_id, bounds)
     if not os.path.exists(expert_path):
         folder = os.path.dirname(expert_path) or "."
         command = f"python generate_experts.py --env-id {env_id}"
@@ -296,4 +340,4 @@ def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int) 
         elif os.path.normpath(folder) != "experts":
             command += f" --output-dir {folder}"
         raise InputError(f"--expert-path {expert_path}: experts file not found; make it with: {command}")
-    return load_experts(expert_path, obs_dim, act_dim, env_id=env_id)
+    return load_experts(expert_path, obs_dim, act_dim, env_id=env_id, action_bounds=bounds)

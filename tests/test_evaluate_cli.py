@@ -51,6 +51,10 @@ BAD_FILES = {
     "terminations not 0 or 1": (dict(terminations=np.array([0.0, 7.0, 0.0, 1.0])), "terminations"),
     "complex observations": (dict(observations=np.zeros((4, 8), dtype=complex)), "non-real"),
     "another env's spaces": (dict(observations=np.zeros((4, 11)), next_observations=np.zeros((4, 11))), "dimension"),
+    "one transition": (dict(observations=np.zeros((1, 8)), actions=np.zeros((1, 2)), next_observations=np.zeros((1, 8)), terminations=np.ones(1),
+                            episode_returns=np.ones(1), episode_lengths=np.ones(1), episode_starts=np.zeros(1)), "at least 2"),
+    "an empty episode": (dict(episode_lengths=np.array([0, 4]), episode_starts=np.array([0, 0])), "shorter than 1 step"),
+    "a termination mid-episode": (dict(terminations=np.array([1, 0, 0, 1])), "transition 0 terminates, but it is not the last step"),
 }
 
 
@@ -67,9 +71,45 @@ def test_good_experts_file_loads(tmp_path):
     assert data["episode_returns"].tolist() == [1.0, 2.0]
 
 
+def test_actions_beyond_the_bounds_are_clipped_to_them_with_a_note(tmp_path, capsys):
+    """A tool that stores its policy's unclipped samples: the env acted with the clipped actions."""
+    actions = np.array([[0.5, -0.2], [3.0, 0.0], [0.0, -1.5], [1.0, -1.0]])
+    path = str(write_npz(tmp_path / "wide.npz", actions=actions))
+    assert np.array_equal(load_experts(path, 8, 2)["actions"], actions.astype(np.float32))  # no bounds: as stored
+    data = load_experts(path, 8, 2, action_bounds=(np.array([-1.0, -1.0]), np.array([1.0, 1.0])))
+    assert np.array_equal(data["actions"], np.clip(actions, -1, 1).astype(np.float32))
+    assert "2 of 4 expert actions lie outside the action bounds (by up to 2)" in capsys.readouterr().err
+    load_experts(path, 8, 2, action_bounds=(np.full(2, -5.0), np.full(2, 5.0)))
+    assert capsys.readouterr().err == ""  # inside the bounds: no note, no change
+
+
+def test_an_npz_whose_json_states_another_mean_is_refused(tmp_path):
+    """Training reads R_e from the data, evaluate.py from the json: the two must agree at every entry point."""
+    path = str(write_npz(tmp_path / "side.npz"))
+    (tmp_path / "side.json").write_text(json.dumps({"env_id": ENV, "expert_mean_return": 1.5}))
+    assert load_experts(path, 8, 2)["episode_returns"].mean() == 1.5
+    (tmp_path / "side.json").write_text(json.dumps({"env_id": ENV, "expert_mean_return": 2.0}))
+    with pytest.raises(InputError, match="side.json: expert_mean_return 2 is not the mean episode return 1.5 of .*side.npz"):
+        load_experts(path, 8, 2)
+
+
+@pytest.mark.parametrize("kind", ["npy", "pickle", "hdf5"])
+def test_an_experts_file_of_another_format_is_named(tmp_path, kind):
+    path = tmp_path / "other.npz"
+    if kind == "npy":
+        with open(path, "wb") as file:
+            np.save(file, np.zeros(3))
+    else:
+        path.write_bytes(b"\x80\x04\x95..." if kind == "pickle" else b"\x89HDF\r\n\x1a\n...")
+    with pytest.raises(InputError, match={"npy": "single .npy array", "pickle": "a pickle", "hdf5": "HDF5"}[kind]):
+        load_experts(str(path))
+
+
 DERIVABLE = {  # case: (what the file holds instead, the lengths, starts and returns that follow)
-    "no episode_starts": (dict(episode_starts=None, episode_lengths=np.array([1, 3], dtype=np.int32)), [1, 3], [0, 1], [1.0, 2.0]),
-    "no episode_lengths": (dict(episode_lengths=None, episode_starts=np.array([0.0, 1.0])), [1, 3], [0, 1], [1.0, 2.0]),
+    "no episode_starts": (dict(episode_starts=None, episode_lengths=np.array([1, 3], dtype=np.int32), terminations=np.array([1, 0, 0, 1])),
+                          [1, 3], [0, 1], [1.0, 2.0]),
+    "no episode_lengths": (dict(episode_lengths=None, episode_starts=np.array([0.0, 1.0]), terminations=np.array([1, 0, 0, 1])),
+                           [1, 3], [0, 1], [1.0, 2.0]),
     "no episode_returns": (dict(episode_returns=None, rewards=np.array([0.5, 1.5, 2.0, 4.0])), [2, 2], [0, 2], [2.0, 6.0]),
 }
 
@@ -165,6 +205,20 @@ def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_pa
     (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
     result = run_script(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts, check=False)
     assert_input_error(result, "checkpoint.pt", "evaluate its model.pt")
+
+
+def test_re_evaluating_a_run_carries_the_expert_policy_s_yardstick(tmp_path, checkpoint, tiny_experts):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.pt").write_bytes(checkpoint.read_bytes())
+    experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
+    r_e = json.loads(experts.read_text())["expert_mean_return"]
+    yardstick = experts.parent / ENV / "eval.json"
+    yardstick.write_text(json.dumps({"seed": 7, "returns": [r_e + 1.0, r_e - 3.0], "expert_mean_return": r_e}))
+    run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1)
+    expert_policy = json.loads((run / "eval.json").read_text())["expert_policy"]
+    assert expert_policy["seed"] == 7 and expert_policy["expert_surpassing_rate"] == 50.0
+    assert expert_policy["mean_return"] == pytest.approx(r_e - 1.0)
 
 
 # experts files in the field's other conventions
