@@ -81,7 +81,7 @@ def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[
     trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
     final_level = values[-max(window, math.ceil(0.1 * num_episodes)) :].mean()  # F
     start_level = trailing_mean[0]  # m_W
-    if final_level <= start_level:
+    if final_level - start_level <= 1e-9 * max(1.0, float(np.abs(values).max())):  # no improvement, rounding included
         return None
     threshold = start_level + 0.9 * (final_level - start_level)  # tau
     below = np.flatnonzero(trailing_mean < threshold)
@@ -110,7 +110,8 @@ def first_step_at(steps: Sequence[int], returns: Sequence[float], level: float, 
 
 
 def normalized_return(mean_return: float, expert_mean_return: float) -> float:
-    """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies."""
+    """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies.
+    It reads as a share of the expert only where R_e > 0 (with R_e < 0, -300 / -200 > -100 / -200)."""
     mean_return, expert_mean_return = float(mean_return), float(expert_mean_return)
     return mean_return / expert_mean_return if expert_mean_return != 0 else float("nan")
 
@@ -296,6 +297,9 @@ def evaluate_checkpoint(args: Args) -> dict:
         raise InputError(f"--out {folder}: cannot make the folder ({error.strerror or error})") from None
     eval_path = os.path.join(folder, "eval.json")
     report.update(_training_facts(eval_path))
+    yardstick_path = os.path.join(os.path.splitext(args.experts)[0], "eval.json")
+    if os.path.abspath(yardstick_path) != os.path.abspath(eval_path):  # the yardstick, unless this is the expert's own test
+        report["expert_policy"] = expert_policy_report(args.experts, expert_mean_return)
     write_json_atomic(eval_path, report)
     return {**report, "eval_path": eval_path}
 

@@ -10,6 +10,7 @@ checkpoint, so a long run survives being stopped and started again with the same
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing
 import os
@@ -27,9 +28,9 @@ import tyro
 
 import td3_sac
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import import_minari, minari_root, save_experts, save_minari
+from common.expert_data import import_minari, load_experts, minari_root, save_experts, save_minari
 from common.experiment import Interrupted
-from common.files import InputError, fail, save_npz, save_torch
+from common.files import InputError, fail, read_json_object, save_npz, save_torch
 
 CHECKPOINT_FORMAT = td3_sac.CHECKPOINT_FORMAT
 
@@ -279,11 +280,36 @@ def check_args(args: Args) -> None:
             raise InputError(message)
 
 
+RUN_ONLY_FIELDS = ("workers", "torch_threads", "cuda", "checkpoint_every", "overwrite", "minari_dataset_id")  # how it runs, not what it makes
+
+
+def already_made(args: Args, npz_path: str, json_path: str) -> bool:
+    """True when this command's experts exist already (a rerun after it finished, or after a stop while the
+    optional Minari copy was being written): the json records the same settings and its data reads. The
+    missing Minari copy, if one is asked for, is then made from the files."""
+    meta = read_json_object(json_path)
+    recorded = meta.get("args") if isinstance(meta.get("args"), dict) else {}
+    wanted = {key: value for key, value in asdict(args).items() if key not in RUN_ONLY_FIELDS}
+    if not os.path.exists(npz_path) or {key: recorded.get(key) for key in wanted} != wanted:
+        return False
+    dataset = load_experts(npz_path, env_id=args.env_id)  # refuses a broken file with its reason
+    print(f"{npz_path}: already made by this command (R_e = {meta.get('expert_mean_return')}); pass --overwrite to make it again")
+    if args.minari_dataset_id and args.minari_dataset_id not in import_minari(f"--minari-dataset-id {args.minari_dataset_id}").list_local_datasets():
+        with np.load(npz_path) as npz:
+            if "rewards" in npz.files:
+                dataset["rewards"] = npz["rewards"]
+        folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta))
+        print(f"Minari dataset {args.minari_dataset_id}: {folder}")
+    return True
+
+
 def main(args: Args) -> None:
     check_args(args)
     make_checked_env(args.env_id).close()
     npz_path = os.path.join(args.output_dir, f"{args.env_id}.npz")
     json_path = os.path.join(args.output_dir, f"{args.env_id}.json")
+    if not args.overwrite and already_made(args, npz_path, json_path):
+        return
     for path in (npz_path, json_path):
         if os.path.exists(path) and not args.overwrite:
             raise InputError(f"{path}: experts file exists; pass --overwrite to replace it")
@@ -352,8 +378,6 @@ def main(args: Args) -> None:
     }  # fmt: skip
     save_experts(args.output_dir, args.env_id, dataset, meta)
     if args.minari_dataset_id:
-        import json
-
         folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)
         print(f"Minari dataset {args.minari_dataset_id}: {folder}")
     print(f"{npz_path}: {len(selected_returns)} episodes, {dataset['observations'].shape[0]} transitions, "

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from common.files import InputError, fail, write_json_atomic
+from common.files import InputError, atomic_write, fail, write_json_atomic
 
 
 class Interrupted(Exception):
@@ -103,6 +103,32 @@ def load_checkpoint(args, script: str, checkpoint_format: int, overrides: tuple[
     return defaults(**{**checkpoint["args"], **kept, "resume": args.resume}), checkpoint
 
 
+_locks: dict[str, int] = {}  # run folder -> the open lock file this process holds until it exits
+
+
+def lock_run_dir(run_dir: str) -> None:
+    """One writer per run folder: an exclusive lock on <run_dir>/.lock, held until the process exits, so
+    that a rerun while the first process still runs (a sweep's orphaned worker, say) is refused instead of
+    appending to the same logs and checkpoint. A process may reopen a folder it holds (an in-process resume)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        return
+    key = os.path.realpath(run_dir)
+    if key in _locks:
+        return
+    descriptor = os.open(os.path.join(run_dir, ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        holder = os.read(descriptor, 32).decode(errors="replace").strip() or "unknown"
+        os.close(descriptor)
+        raise InputError(f"{run_dir}: another process (pid {holder}) is writing this run; stop it or let it finish first") from None
+    os.ftruncate(descriptor, 0)
+    os.write(descriptor, str(os.getpid()).encode())
+    _locks[key] = descriptor
+
+
 def open_run(args, checkpoint: Optional[dict]):
     """runs/<env_id>__<exp_name>__<seed>__<unix_time>/ for a new run, or the resumed run's folder, with
     its config.json (rewritten: a resumed run's schedule may have changed) and a SummaryWriter that
@@ -116,6 +142,7 @@ def open_run(args, checkpoint: Optional[dict]):
     else:
         run_dir = args.resume.rstrip("/")
         run_name = os.path.basename(run_dir)
+    lock_run_dir(run_dir)
     write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
     if getattr(args, "track", False):  # before the writer: W&B patches tensorboard to sync it
         start_tracking(args, run_name, run_dir)
@@ -226,8 +253,14 @@ def _read_rows(path: str) -> list[list[str]]:
 
 
 def _rewrite(path: str, rows: list[list]):
-    with open(path, "w", newline="") as file:
-        csv.writer(file).writerows(rows)
+    """The kept rows, written atomically (a stop mid-rewrite leaves the old file, so the run can resume),
+    then the file opened for appending."""
+
+    def write(tmp_path):
+        with open(tmp_path, "w", newline="") as file:
+            csv.writer(file).writerows(rows)
+
+    atomic_write(path, write, os.path.basename(path))
     file = open(path, "a", newline="")
     return file, csv.writer(file)
 

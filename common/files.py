@@ -25,10 +25,13 @@ def atomic_write(path: str, write: Callable[[str], None], what: str = "file") ->
     try:
         write(tmp_path)
         os.replace(tmp_path, path)
-    except OSError as error:
-        if os.path.exists(tmp_path):
+    except BaseException as error:  # a full disk (torch.save raises RuntimeError for it), or a stop mid-write
+        if os.path.lexists(tmp_path):
             os.remove(tmp_path)
-        raise InputError(f"{path}: cannot write {what} ({error.strerror or error}); the previous one is intact") from None
+        if not isinstance(error, (OSError, RuntimeError)):
+            raise
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else error
+        raise InputError(f"{path}: cannot write {what} ({reason}); the previous one is intact") from None
 
 
 def save_torch(obj, path: str, what: str = "the checkpoint") -> None:

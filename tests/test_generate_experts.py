@@ -150,3 +150,16 @@ def test_load_experts_accepts_other_tools_dtypes(tmp_path):
     data = load_experts(str(path), 4, 2)
     assert set(data) == set(EXPERT_KEYS) and data["observations"].dtype == np.float32
     assert data["episode_lengths"].dtype == np.int64 and data["terminations"].tolist() == [0, 0, 1, 0, 0]
+
+
+def test_rerunning_a_finished_command_says_so_and_changes_nothing(tmp_path):
+    """"Rerun the same command" is the resume rule, so a rerun after it finished must succeed; another
+    command must still not write over the files without --overwrite."""
+    flags = ("--env-id", "LunarLanderContinuous-v3", *TINY_EXPERT_FLAGS)
+    run_script(tmp_path, "generate_experts.py", *flags)
+    npz = tmp_path / "experts" / "LunarLanderContinuous-v3.npz"
+    before = npz.stat().st_mtime_ns
+    result = run_script(tmp_path, "generate_experts.py", *flags, "--workers", 1)  # how it runs may differ
+    assert "already made by this command" in result.stdout and npz.stat().st_mtime_ns == before
+    result = run_script(tmp_path, "generate_experts.py", *flags, "--rollout-episodes", 3, check=False)
+    assert_input_error(result, "LunarLanderContinuous-v3.npz", "exists; pass --overwrite")

@@ -79,6 +79,17 @@ def test_imitation_gap_rejects_actions_it_cannot_compare(policy, expert):
         imitation_gap(np.array(policy), np.array(expert), [1.0])
 
 
+@pytest.mark.parametrize("scale", [[np.nan, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0], [-1.0, 1.0], [np.inf, 1.0]])
+def test_imitation_gap_rejects_an_action_scale_it_cannot_floor_with(scale):
+    with pytest.raises(ValueError, match="action_scale"):
+        imitation_gap(np.zeros((2, 2)), np.ones((2, 2)), scale)
+
+
+def test_imitation_gap_takes_one_scale_for_every_dimension():
+    expert = np.array([[1.0, 2.0], [-1.0, -2.0]])
+    assert imitation_gap(np.zeros((2, 2)), expert, 1.0) == imitation_gap(np.zeros((2, 2)), expert, [1.0, 1.0])
+
+
 # R^E (§3, step 4)
 
 

@@ -41,6 +41,8 @@ def test_normalized_return():
 
 def test_convergence_all_equal_is_undefined():
     assert convergence_episode([7.0] * 50, window=20) is None  # F == m_W: no improvement
+    for value in (0.7, 3.3, 1000.1):  # not exact in binary: the two means may differ by rounding alone
+        assert convergence_episode([value] * 2000, window=20) is None and convergence_episode([value] * 50, window=20) is None
 
 
 def test_convergence_fewer_episodes_than_window():

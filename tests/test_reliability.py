@@ -225,3 +225,69 @@ def test_the_soft_update_leaves_the_targets_without_autograd_history(script):
     for target, start, source in zip(qf_target.parameters(), before, qf.parameters()):
         assert target.grad_fn is None and target.is_leaf and not target.requires_grad
         torch.testing.assert_close(target, source.detach() + (start - source.detach()) * 0.125)
+
+
+def test_a_write_that_fails_any_way_leaves_the_previous_file_and_no_tmp(tmp_path):
+    """torch.save reports a full disk as a RuntimeError, not an OSError; a stop mid-write is re-raised."""
+    from common.files import InputError, atomic_write
+
+    path = tmp_path / "checkpoint.pt"
+    path.write_bytes(b"previous")
+
+    def fails_with(error):
+        def write(tmp_path_):
+            with open(tmp_path_, "wb") as file:
+                file.write(b"partial")
+            raise error
+
+        return write
+
+    with pytest.raises(InputError, match="cannot write the checkpoint .*unexpected pos.*the previous one is intact"):
+        atomic_write(str(path), fails_with(RuntimeError("[enforce fail at inline_container.cc] unexpected pos 704 vs 598")), "the checkpoint")
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(str(path), fails_with(KeyboardInterrupt()), "the checkpoint")
+    assert path.read_bytes() == b"previous" and not (tmp_path / "checkpoint.pt.tmp").exists()
+
+
+def test_a_stop_while_a_resume_trims_its_logs_leaves_the_run_resumable(tmp_path):
+    """The resume rewrites episodes.csv to the checkpoint's rows; a stop in the middle must not lose them."""
+    from common.experiment import RunLogs
+
+    header = ["episode", "global_step", "return"]
+    rows = [header] + [[i, 10 * i, float(i)] for i in range(1, 6)]
+    (tmp_path / "episodes.csv").write_text("".join(",".join(map(str, row)) + "\n" for row in rows))
+    before = (tmp_path / "episodes.csv").read_text()
+
+    class StopsWhenWritten:
+        def __str__(self):
+            raise KeyboardInterrupt
+
+    real_read = __import__("common.experiment", fromlist=["_read_rows"])._read_rows
+    with pytest.MonkeyPatch.context() as patch:  # the third kept row is where the stop lands
+        patch.setattr("common.experiment._read_rows", lambda path: [row if i != 3 else [StopsWhenWritten()] for i, row in enumerate(real_read(path))])
+        with pytest.raises(KeyboardInterrupt):
+            RunLogs(str(tmp_path), header, {"episode": 4, "global_step": 40})
+    assert (tmp_path / "episodes.csv").read_text() == before
+    logs = RunLogs(str(tmp_path), header, {"episode": 4, "global_step": 40})  # the rerun continues from the checkpoint
+    logs.episode([5, 50, 5.0])
+    logs.flush()
+    assert (tmp_path / "episodes.csv").read_text() == before
+
+
+def test_a_second_process_writing_the_same_run_folder_is_refused(tmp_path):
+    """A rerun while the first process still runs (a sweep's orphaned worker) must not share its logs."""
+    from common.experiment import lock_run_dir
+    from common.files import InputError
+
+    holder = subprocess.Popen([sys.executable, "-c", f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from common.experiment import lock_run_dir; "
+                               f"lock_run_dir({str(tmp_path)!r}); print('locked', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(InputError, match=f"another process \\(pid {holder.pid}\\) is writing this run"):
+            lock_run_dir(str(tmp_path))
+    finally:
+        holder.kill()
+        holder.wait()
+    lock_run_dir(str(tmp_path))  # free once it has gone
+    lock_run_dir(str(tmp_path))  # and a process may reopen a folder it holds
