@@ -337,7 +337,7 @@ def main(args: Args) -> None:
         if any(code == 2 for code in codes):
             sys.exit(2)
         if any(code != 0 for code in codes):
-            raise Interrupted(f"a worker stopped (exit codes {codes}); rerun the same command to resume")
+            raise Interrupted(f"a worker stopped (exit codes {codes})")  # the caller adds: rerun the same command
 
     rollouts, per_seed = {}, []
     for seed in seeds:
