@@ -162,9 +162,9 @@ def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] 
         raise InputError(f"{path}: terminations must be 0 or 1 (or booleans)")
     last_steps = np.zeros(num_transitions, dtype=bool)
     last_steps[starts + lengths - 1] = True
-    if np.any((data["terminations"] == 1) & ~last_steps):  # an absorbing state would follow a step that the episode goes on from
-        first = int(np.flatnonzero((data["terminations"] == 1) & ~last_steps)[0])
-        raise InputError(f"{path}: transition {first} terminates, but it is not the last step of its episode")
+    mid_episode = np.flatnonzero((data["terminations"] == 1) & ~last_steps)  # an absorbing state would follow a step the episode goes on from
+    if mid_episode.size:
+        raise InputError(f"{path}: transition {int(mid_episode[0])} terminates, but it is not the last step of its episode")
     if obs_dim is not None and observations.shape[1] != obs_dim:
         raise InputError(f"{path}: observations have dimension {observations.shape[1]}, the environment's have {obs_dim}")
     if act_dim is not None and actions.shape[1] != act_dim:
