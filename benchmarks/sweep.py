@@ -6,12 +6,15 @@ job with a checkpoint continues with `--resume`, so rerunning the same command r
 
     python benchmarks/sweep.py --preset table2 --seeds 10 --total-episodes 2000            # this machine
     python benchmarks/sweep.py --preset ablation --cluster slurm --slurm-partition cpu      # a SLURM cluster
+    python benchmarks/sweep.py --preset table2 --seeds 10 --status                          # how far each job got
     python evaluate.py report --runs results/sweep --out results/report
 """
 
 from __future__ import annotations
 
+import csv
 import glob
+import json
 import os
 import shlex
 import subprocess
@@ -83,6 +86,8 @@ class Args:
     """SLURM CPUs per job (and torch threads)"""
     dry_run: bool = False
     """print the jobs and exit"""
+    status: bool = False
+    """print how far each job got (its run's files) and exit"""
 
 
 @dataclass
@@ -115,6 +120,47 @@ def resolve_configs(args: Args) -> dict[str, tuple[str, str]]:
 
 def finished(folder: str) -> bool:
     return bool(glob.glob(os.path.join(folder, "runs", "*", "eval.json")))
+
+
+def _last_row(path: str) -> Optional[dict]:
+    """The last row of a run's CSV log, or None where the file is absent or has no rows yet."""
+    if not os.path.isfile(path):
+        return None
+    with open(path, newline="") as file:
+        rows = list(csv.DictReader(file))
+    return rows[-1] if rows else None
+
+
+def job_status(job: Job, now: float) -> str:
+    """Where a job stands, read from its run folder: its final test, or its last step and periodic test,
+    and how long ago its log was written (a run that stopped long ago needs the sweep rerun)."""
+    configs = sorted(glob.glob(os.path.join(job.folder, "runs", "*", "config.json")))
+    if not configs:
+        return "not started"
+    run_dir = os.path.dirname(configs[-1])
+    try:
+        if os.path.isfile(os.path.join(run_dir, "eval.json")):
+            with open(os.path.join(run_dir, "eval.json")) as file:
+                result = json.load(file)
+            return (f"finished: test {result['mean_return']:.1f} ± {result['reward_sd']:.1f} over {result['episodes']} episodes, "
+                    f"{100 * result['normalized_return']:.1f} % of R_e, P_E {result['expert_surpassing_rate']:.0f} %")  # fmt: skip
+        with open(configs[-1]) as file:
+            config = json.load(file)
+        episode = _last_row(os.path.join(run_dir, "episodes.csv"))
+        test = _last_row(os.path.join(run_dir, "evals.csv"))
+    except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+        return f"unreadable ({type(error).__name__}: {error})"
+    step, episodes = (int(episode["global_step"]), int(episode["episode"])) if episode else (0, 0)
+    if config.get("total_episodes"):
+        text = f"episode {episodes}/{config['total_episodes']} ({100 * episodes / config['total_episodes']:.0f} %), step {step}"
+    else:
+        text = f"step {step}/{config['total_timesteps']} ({100 * step / config['total_timesteps']:.0f} %)"
+    if test:
+        text += f", last test {float(test['mean_return']):.1f} at step {test['global_step']}"
+    if not os.path.isfile(os.path.join(run_dir, "checkpoint.pt")):
+        text += ", no checkpoint yet"
+    written = max(os.path.getmtime(path) for path in glob.glob(os.path.join(run_dir, "*")))
+    return text + f", written {(now - written) / 60:.0f} min ago"
 
 
 def make_jobs(args: Args) -> list[Job]:
@@ -153,6 +199,11 @@ def run_job(job: Job) -> int:
 
 def main(args: Args) -> None:
     jobs = make_jobs(args)
+    if args.status:
+        now = time.time()
+        for job in jobs:
+            print(f"[{job.env_id} {job.config} seed {job.seed}] {job_status(job, now)}")
+        return
     todo = [job for job in jobs if not finished(job.folder)]
     print(f"{len(jobs)} jobs: {len(jobs) - len(todo)} finished and skipped, {len(todo)} to run -> {args.results}", flush=True)
     if args.dry_run:

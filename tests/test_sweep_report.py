@@ -40,6 +40,24 @@ def test_sweep_runs_every_job_and_resumes_without_redoing_them(sweep):
     assert [f.stat().st_mtime_ns for f in eval_files(folder)] == mtimes
 
 
+def test_sweep_status_says_how_far_each_job_got(sweep, tmp_path):
+    folder, flags, _ = sweep
+    shutil.copytree(folder / "results", tmp_path / "results")
+    jobs = tmp_path / "results" / "Hopper-v5"
+    finished = json.loads(next((jobs / "fixed" / "seed_1").glob("runs/*/eval.json")).read_text())
+    next((jobs / "fixed" / "seed_2").glob("runs/*/eval.json")).unlink()  # as if stopped before its test
+    with open(next((jobs / "fixed" / "seed_2").glob("runs/*/episodes.csv")), newline="") as file:
+        last_step = list(csv.DictReader(file))[-1]["global_step"]
+    shutil.rmtree(jobs / "adaptive" / "seed_2")
+    result = run_script(tmp_path, "benchmarks/sweep.py", *flags, "--status")
+    lines = {line.split("] ")[0] + "]": line.split("] ")[1] for line in result.stdout.splitlines()}
+    assert lines["[Hopper-v5 fixed seed 1]"].startswith(f"finished: test {finished['mean_return']:.1f} ± {finished['reward_sd']:.1f}")
+    assert lines["[Hopper-v5 fixed seed 2]"].startswith(f"step {last_step}/300 ({100 * int(last_step) / 300:.0f} %)")
+    assert lines["[Hopper-v5 adaptive seed 1]"].startswith("finished")
+    assert lines["[Hopper-v5 adaptive seed 2]"] == "not started"
+    assert not (jobs / "adaptive" / "seed_2").exists()  # --status only reads
+
+
 def test_sweep_through_the_submitit_local_executor(tiny_experts, tmp_path):
     experts = tiny_experts("Hopper-v5") / "experts"
     result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "--seeds", 1, "--experts-dir", experts,
