@@ -4,6 +4,9 @@ same code, line for line."""
 import ast
 import difflib
 import os
+import re
+import shutil
+import subprocess
 
 import pytest
 
@@ -63,3 +66,14 @@ def test_what_gail_adds_to_the_rl_learner():
 def test_generate_experts_trains_with_the_rl_rung():
     text = source("generate_experts.py")
     assert "td3_sac.main(" in text and "class Actor" not in text and "class TwinCritic" not in text
+
+
+def test_the_readme_states_the_ladder_diffs_as_they_are():
+    """The README's "(N changed lines)" beside each diff command is GNU diff's count of < and > lines."""
+    if shutil.which("diff") is None:
+        pytest.skip("no diff program")
+    stated = re.findall(r"^diff (\S+) (\S+) .*?\((\d+) changed lines", source("README.md"), flags=re.MULTILINE)
+    assert len(stated) == 2, stated
+    for old, new, count in stated:
+        out = subprocess.run(["diff", os.path.join(ROOT, old), os.path.join(ROOT, new)], capture_output=True, text=True).stdout
+        assert sum(line[:2] in ("< ", "> ") or line in ("<", ">") for line in out.splitlines()) == int(count), (old, new)
