@@ -148,15 +148,15 @@ def job_status(job: Job, now: float) -> str:
             config = json.load(file)
         episode = _last_row(os.path.join(run_dir, "episodes.csv"))
         test = _last_row(os.path.join(run_dir, "evals.csv"))
-    except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
+        step, episodes = (int(episode["global_step"]), int(episode["episode"])) if episode else (0, 0)
+        if config.get("total_episodes"):
+            text = f"episode {episodes}/{config['total_episodes']} ({100 * episodes / config['total_episodes']:.0f} %), step {step}"
+        else:
+            text = f"step {step}/{config['total_timesteps']} ({100 * step / config['total_timesteps']:.0f} %)"
+        if test:
+            text += f", last test {float(test['mean_return']):.1f} at step {test['global_step']}"
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError, csv.Error) as error:
         return f"unreadable ({type(error).__name__}: {error})"
-    step, episodes = (int(episode["global_step"]), int(episode["episode"])) if episode else (0, 0)
-    if config.get("total_episodes"):
-        text = f"episode {episodes}/{config['total_episodes']} ({100 * episodes / config['total_episodes']:.0f} %), step {step}"
-    else:
-        text = f"step {step}/{config['total_timesteps']} ({100 * step / config['total_timesteps']:.0f} %)"
-    if test:
-        text += f", last test {float(test['mean_return']):.1f} at step {test['global_step']}"
     if not os.path.isfile(os.path.join(run_dir, "checkpoint.pt")):
         text += ", no checkpoint yet"
     written = max(os.path.getmtime(path) for path in glob.glob(os.path.join(run_dir, "*")))

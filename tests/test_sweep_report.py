@@ -58,6 +58,17 @@ def test_sweep_status_says_how_far_each_job_got(sweep, tmp_path):
     assert not (jobs / "adaptive" / "seed_2").exists()  # --status only reads
 
 
+def test_sweep_status_names_an_unreadable_run_instead_of_failing(tmp_path):
+    run = tmp_path / "results" / "Hopper-v5" / "fixed" / "seed_1" / "runs" / "Hopper-v5__fixed__1__0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text('{"total_timesteps": 300}')
+    (run / "episodes.csv").write_text("episode,global_step\n1,not-a-step\n")
+    result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "adaptive", "--seeds", 1, "--envs", "Hopper-v5",
+                        "--results", "results", "--status")  # fmt: skip
+    assert result.stdout.splitlines() == ["[Hopper-v5 fixed seed 1] unreadable (ValueError: invalid literal for int() with base 10: 'not-a-step')",
+                                          "[Hopper-v5 adaptive seed 1] not started"]  # fmt: skip
+
+
 def test_sweep_through_the_submitit_local_executor(tiny_experts, tmp_path):
     experts = tiny_experts("Hopper-v5") / "experts"
     result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "--seeds", 1, "--experts-dir", experts,
