@@ -76,4 +76,4 @@ def test_the_readme_states_the_ladder_diffs_as_they_are():
     assert len(stated) == 2, stated
     for old, new, count in stated:
         out = subprocess.run(["diff", os.path.join(ROOT, old), os.path.join(ROOT, new)], capture_output=True, text=True).stdout
-        assert sum(line[:2] in ("< ", "> ") or line in ("<", ">") for line in out.splitlines()) == int(count), (old, new)
+        assert sum(line.startswith(("<", ">")) for line in out.splitlines()) == int(count), (old, new)
