@@ -1,11 +1,18 @@
 """Shared helpers: run a script of the project as a user would, in a scratch folder."""
 
+import contextlib
 import csv
+import io
 import os
+import random
+import runpy
+import signal
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -21,6 +28,45 @@ def run_script(cwd, script, *flags, check=True, timeout=300):
     if check:
         assert result.returncode == 0, f"{script} failed ({result.returncode}):\n{result.stdout}\n{result.stderr}"
     return result
+
+
+def run_checks_only(cwd, script, *flags, timeout=60):
+    """`python <script> <flags>` in `cwd`, run in this process, for a command that must stop at its
+    checks (a bad flag, file or checkpoint): the script's own `__main__` block runs (runpy) with its
+    argv, working folder and stdout/stderr swapped in, which saves a fresh interpreter and its torch
+    import (about 4 s a call). Returns a CompletedProcess as run_script does. The RNGs and torch's
+    thread count are put back afterwards, and a command that gets past its checks fails the test after
+    `timeout` s instead of training here."""
+    command = [os.path.join(ROOT, script), *map(str, flags)]
+    saved = (sys.argv, os.getcwd(), torch.get_num_threads(), torch.get_rng_state(), np.random.get_state(), random.getstate(),
+             {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)})  # fmt: skip
+    out, err, code = io.StringIO(), io.StringIO(), 0
+
+    def too_long(*_):
+        raise AssertionError(f"{' '.join(command)} ran past its checks")
+
+    signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(timeout)
+    try:
+        sys.argv = command
+        os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            runpy.run_path(command[0], run_name="__main__")
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+        if isinstance(stop.code, str):
+            err.write(stop.code + "\n")
+    finally:
+        signal.alarm(0)
+        sys.argv, folder, threads, torch_rng, numpy_rng, python_rng, handlers = saved
+        os.chdir(folder)
+        torch.set_num_threads(threads)
+        torch.set_rng_state(torch_rng)
+        np.random.set_state(numpy_rng)
+        random.setstate(python_rng)
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    return subprocess.CompletedProcess(command, code, out.getvalue(), err.getvalue())
 
 
 def only_run(folder, exp_name):

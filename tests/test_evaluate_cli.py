@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import ROOT, assert_input_error, run_script
+from conftest import ROOT, assert_input_error, run_checks_only, run_script
 
 from evaluate import InputError, load_experts
 
@@ -129,34 +129,34 @@ def checkpoint(tiny_experts):
 
 
 def test_cli_missing_experts_file(tmp_path, checkpoint):
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "nope.json", check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "nope.json")
     assert_input_error(result, "nope.json", "not found")
 
 
 def test_cli_unreadable_experts_file(tmp_path, checkpoint):
     (tmp_path / "garbage.npz").write_bytes(b"\x00not a zip file")
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.npz", check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.npz")
     assert_input_error(result, "garbage.npz", "cannot read")
     (tmp_path / "garbage.json").write_text("{not json")
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.json", check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "garbage.json")
     assert_input_error(result, "garbage.json", "cannot read")
 
 
 def test_cli_experts_of_another_env(tmp_path, checkpoint, tiny_experts):
     hopper = tiny_experts("Hopper-v5") / "experts"
     for name in ("Hopper-v5.json", "Hopper-v5.npz"):
-        result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", hopper / name, check=False)
+        result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", hopper / name)
         assert_input_error(result, name)
 
 
 def test_cli_bad_npz_through_the_cli(tmp_path, checkpoint):
     path = write_npz(tmp_path / "nan.npz", observations=np.full((4, 8), np.nan))
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", path, check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", path)
     assert_input_error(result, "nan.npz", "NaN")
 
 
 def test_cli_missing_checkpoint(tmp_path):
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", "nope.pt", "--experts", "x.json", check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", "nope.pt", "--experts", "x.json")
     assert_input_error(result, "nope.pt")
 
 
@@ -175,7 +175,7 @@ def test_cli_checkpoints_it_cannot_use(tmp_path, checkpoint, tiny_experts):
     cases = [("truncated.pt", ["cannot read"]), ("foreign_actor.pt", ["not this project's"]), ("no_env.pt", ["--env-id"]),
              ("unchained.pt", ["not this project's"]), ("nan_actor.pt", ["not finite"])]  # fmt: skip
     for name, words in cases:
-        result = run_script(tmp_path, "evaluate.py", "--checkpoint", tmp_path / name, "--experts", experts, "--episodes", 1, check=False)
+        result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", tmp_path / name, "--experts", experts, "--episodes", 1)
         assert_input_error(result, name, *words)
 
 
@@ -184,12 +184,12 @@ def test_cli_refuses_a_json_whose_mean_is_not_its_data_s(tmp_path, checkpoint, t
     (tmp_path / "side.npz").write_bytes((source / f"{ENV}.npz").read_bytes())
     meta = json.loads((source / f"{ENV}.json").read_text())
     (tmp_path / "side.json").write_text(json.dumps({**meta, "expert_mean_return": meta["expert_mean_return"] + 50.0}))
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "side.json", "--episodes", 1, check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "side.json", "--episodes", 1)
     assert_input_error(result, "side.json", "is not the mean episode return")
 
 
 def test_cli_an_env_id_whose_module_does_not_import(tmp_path, checkpoint):
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "x.json", "--env-id", "nomodule:Thing-v0", check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", checkpoint, "--experts", "x.json", "--env-id", "nomodule:Thing-v0")
     assert_input_error(result, "--env-id", "nomodule:Thing-v0")
 
 
@@ -203,7 +203,7 @@ def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_pa
     report = json.loads((run / "eval.json").read_text())
     assert report["run_name"] == "r" and report["convergence_episode"] == 42 and report["mean_return"] != -1.0
     (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    result = run_script(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts, check=False)
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts)
     assert_input_error(result, "checkpoint.pt", "evaluate its model.pt")
 
 

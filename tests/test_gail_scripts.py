@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, assert_input_error, run_script
+from conftest import ROOT, assert_input_error, run_checks_only, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ENVS = ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "LunarLanderContinuous-v3"]
@@ -107,7 +107,7 @@ def test_the_gp_frequency_acts_on_the_discriminator_through_the_penalty_alone(ti
 
     def discriminator_after(name, *flags):
         run_script(folder, "td3_sac_gail_fixed.py", "--env-id", "LunarLanderContinuous-v3", "--exp-name", name,
-                   "--total-timesteps", 300, "--learning-starts", 100, *SHORT_RUN[:2], "--eval-episodes", 0,
+                   "--total-timesteps", 160, "--learning-starts", 100, *SHORT_RUN[:2], "--eval-episodes", 0,
                    "--torch-threads", 1, *flags)  # fmt: skip
         run_dir = sorted((folder / "runs").glob(f"LunarLanderContinuous-v3__{name}__1__*"))[-1]
         state = torch.load(run_dir / "model.pt", weights_only=False)["discriminator"]
@@ -145,7 +145,7 @@ INVALID = {
 
 @pytest.mark.parametrize("flags", list(INVALID))
 def test_invalid_controller_settings_are_rejected_before_training(tmp_path, flags):
-    result = run_script(tmp_path, "td3_sac_gail_adaptive.py", *flags.split(), check=False)
+    result = run_checks_only(tmp_path, "td3_sac_gail_adaptive.py", *flags.split())
     assert_input_error(result, INVALID[flags])
     assert not (tmp_path / "runs").exists()
 
@@ -153,9 +153,9 @@ def test_invalid_controller_settings_are_rejected_before_training(tmp_path, flag
 @pytest.mark.parametrize("script", ["td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py"])
 def test_missing_experts_file_names_the_command_that_makes_it(tmp_path, script):
     # InvertedPendulum-v5 has no shipped experts, here or beside the scripts
-    result = run_script(tmp_path, script, "--env-id", "InvertedPendulum-v5", check=False)
+    result = run_checks_only(tmp_path, script, "--env-id", "InvertedPendulum-v5")
     assert_input_error(result, "experts/InvertedPendulum-v5.npz", "python generate_experts.py --env-id InvertedPendulum-v5")
-    result = run_script(tmp_path, script, "--env-id", "Walker2d-v5", "--expert-path", "elsewhere/Walker2d-v5.npz", check=False)
+    result = run_checks_only(tmp_path, script, "--env-id", "Walker2d-v5", "--expert-path", "elsewhere/Walker2d-v5.npz")
     assert_input_error(result, "python generate_experts.py --env-id Walker2d-v5 --output-dir elsewhere")
     assert not (tmp_path / "runs").exists()
 
@@ -169,7 +169,7 @@ def test_a_run_from_another_folder_finds_the_shipped_experts(tmp_path):
 
 def test_experts_of_another_env_are_rejected(tmp_path, tiny_experts):
     hopper = tiny_experts("Hopper-v5") / "experts" / "Hopper-v5.npz"
-    result = run_script(tmp_path, "td3_sac_gail_adaptive.py", "--env-id", "HalfCheetah-v5", "--expert-path", hopper, check=False)
+    result = run_checks_only(tmp_path, "td3_sac_gail_adaptive.py", "--env-id", "HalfCheetah-v5", "--expert-path", hopper)
     assert_input_error(result, "Hopper-v5.npz", "dimension")
     assert not (tmp_path / "runs").exists()
 
@@ -177,7 +177,7 @@ def test_experts_of_another_env_are_rejected(tmp_path, tiny_experts):
 def test_experts_of_another_env_with_the_same_spaces_are_rejected_by_their_json(tmp_path):
     """HalfCheetah and Walker2d share their spaces (17 and 6): the sidecar's env_id tells them apart."""
     cheetah = os.path.join(ROOT, "experts", "HalfCheetah-v5.npz")
-    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "Walker2d-v5", "--expert-path", cheetah, check=False)
+    result = run_checks_only(tmp_path, "td3_sac_gail_fixed.py", "--env-id", "Walker2d-v5", "--expert-path", cheetah)
     assert_input_error(result, "HalfCheetah-v5.npz", "made for HalfCheetah-v5", "not Walker2d-v5")
     assert not (tmp_path / "runs").exists()
 

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import TINY_EXPERT_FLAGS, assert_input_error, run_script
+from conftest import TINY_EXPERT_FLAGS, assert_input_error, run_checks_only, run_script
 
 from common.envs import derived_seeds
 from common.expert_data import EXPERT_KEYS, load_experts
@@ -80,7 +80,7 @@ def test_a_damaged_seed_folder_is_one_line(tiny_experts, tmp_path, damage):
 
 
 def test_unknown_env_id(tmp_path):
-    result = run_script(tmp_path, "generate_experts.py", "--env-id", "NoSuchEnv-v0", check=False)
+    result = run_checks_only(tmp_path, "generate_experts.py", "--env-id", "NoSuchEnv-v0")
     assert_input_error(result, "--env-id", "NoSuchEnv-v0")
 
 
@@ -88,7 +88,7 @@ def test_existing_experts_file_is_not_overwritten(tmp_path):
     (tmp_path / "experts").mkdir()
     existing = tmp_path / "experts" / "Hopper-v5.npz"
     existing.write_bytes(b"keep me")
-    result = run_script(tmp_path, "generate_experts.py", "--env-id", "Hopper-v5", *TINY_EXPERT_FLAGS, check=False)
+    result = run_checks_only(tmp_path, "generate_experts.py", "--env-id", "Hopper-v5", *TINY_EXPERT_FLAGS)
     assert_input_error(result, "experts/Hopper-v5.npz", "--overwrite")
     assert existing.read_bytes() == b"keep me"
     assert not (tmp_path / "runs").exists()
@@ -96,7 +96,7 @@ def test_existing_experts_file_is_not_overwritten(tmp_path):
 
 @pytest.mark.parametrize("flag, value", [("--num-seeds", 0), ("--seed", -1), ("--hidden-dim", 0), ("--q-lr", "nan"), ("--alpha", "inf")])
 def test_bad_flag_value(tmp_path, flag, value):
-    result = run_script(tmp_path, "generate_experts.py", flag, value, check=False)
+    result = run_checks_only(tmp_path, "generate_experts.py", flag, value)
     assert_input_error(result, flag)
 
 

@@ -8,7 +8,7 @@ import signal
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, assert_input_error, csv_rows, only_run, run_script
+from conftest import ROOT, assert_input_error, csv_rows, only_run, run_checks_only, run_script
 from test_reliability import interrupt_when
 
 import evaluate
@@ -234,7 +234,7 @@ def test_total_episodes_stops_after_n_episodes(tiny_experts):
     (("--expert-path", "missing.npz"), ("missing.npz",)),
 ])  # fmt: skip
 def test_bad_input_is_one_line(tmp_path, flags, words):
-    assert_input_error(run_script(tmp_path, "ppo_gail.py", "--total-timesteps", 64, *flags, check=False), *words)
+    assert_input_error(run_checks_only(tmp_path, "ppo_gail.py", "--total-timesteps", 64, *flags), *words)
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
 
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 import torch
-from conftest import ROOT, assert_input_error, csv_rows, only_run, run_script
+from conftest import ROOT, assert_input_error, csv_rows, only_run, run_checks_only, run_script
 
 import td3_sac_gail_fixed as fixed
 
@@ -104,13 +104,13 @@ def finished_run(tiny_experts):
 
 def test_resume_refuses_the_other_scripts_checkpoint(finished_run):
     folder, run_dir = finished_run
-    result = run_script(folder, "td3_sac_gail_adaptive.py", "--resume", run_dir, check=False)
+    result = run_checks_only(folder, "td3_sac_gail_adaptive.py", "--resume", run_dir)
     assert_input_error(result, "td3_sac_gail_fixed.py", "not td3_sac_gail_adaptive.py")
 
 
 def test_resume_refuses_another_env(finished_run):
     folder, run_dir = finished_run
-    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--env-id", "Walker2d-v5", check=False)
+    result = run_checks_only(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--env-id", "Walker2d-v5")
     assert_input_error(result, "--env-id Walker2d-v5", "Hopper-v5")
 
 
@@ -121,13 +121,13 @@ def test_resume_refuses_another_format(finished_run, tmp_path):
     other = tmp_path / "old_run"
     other.mkdir()
     torch.save(checkpoint, other / "checkpoint.pt")
-    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", other, check=False)
+    result = run_checks_only(folder, "td3_sac_gail_fixed.py", "--resume", other)
     assert_input_error(result, "format 999")
 
 
 def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(finished_run, tmp_path):
     folder, run_dir = finished_run
-    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--alpha", 0.5, "--batch-size", 32, check=False)
+    result = run_checks_only(folder, "td3_sac_gail_fixed.py", "--resume", run_dir, "--alpha", 0.5, "--batch-size", 32)
     assert_input_error(result, "--alpha, --batch-size", "keeps its own settings")
     copy = tmp_path / "longer"
     shutil.copytree(run_dir, copy)
@@ -148,15 +148,15 @@ def test_resume_refuses_an_episodes_csv_that_lost_rows(finished_run, tmp_path, d
         os.remove(copy / "episodes.csv")
     else:
         (copy / "episodes.csv").write_text("" if damage == "empty" else "\n".join(",".join(row) for row in rows[:-1]) + "\n")
-    result = run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, check=False)
+    result = run_checks_only(folder, "td3_sac_gail_fixed.py", "--resume", copy)
     assert_input_error(result, "episodes.csv", "cannot continue")
 
 
 def test_resume_refuses_a_folder_that_is_not_a_run(tmp_path):
-    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path, check=False)
+    result = run_checks_only(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path)
     assert_input_error(result, "--resume", "not a run folder")
     (tmp_path / "checkpoint.pt").write_bytes(b"garbage")
-    result = run_script(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path, check=False)
+    result = run_checks_only(tmp_path, "td3_sac_gail_fixed.py", "--resume", tmp_path)
     assert_input_error(result, "cannot read")
     assert (tmp_path / "checkpoint.pt").read_bytes() == b"garbage"
 
