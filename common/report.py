@@ -219,6 +219,49 @@ def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
     return _write_markdown(out, "time_to_expert.md", title, lines) + ["time_to_expert.csv"]
 
 
+def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
+    """periodic_tests.md/.csv: per env, a row per step and a column per configuration, the --eval-every
+    test return at each step that every seed of the configuration reached, mu +- sigma over the seeds and as % of R_e: the checkpoints that a target such as
+    "95 % by 200k" or "never below fixed by more than one seed-SD" is read at. Nothing where no run has
+    periodic tests."""
+    groups: dict[str, dict[str, list[dict]]] = {}
+    for run in runs:
+        if run["eval_steps"]:
+            groups.setdefault(run["env_id"], {}).setdefault(run["config"], []).append(run)
+    if not groups:
+        return []
+    lines, csv_rows = [], [["env_id", "config", "n", "global_step", "mean_return", "mean_return_sd", "percent_of_expert_mean"]]
+    for env_id, configs in sorted(groups.items()):
+        tables = {}  # configuration -> step -> [(test return, that run's R_e)], one pair per seed
+        for name, group in sorted(configs.items()):
+            at_step = [{step: (value, r["expert_mean_return"]) for step, value in zip(r["eval_steps"], r["eval_returns"])} for r in group]
+            tables[name] = {step: [tests[step] for tests in at_step] for step in sorted(set.intersection(*(set(t) for t in at_step)))}
+        steps = sorted(set().union(*tables.values()))
+        experts = {r["expert_mean_return"] for group in configs.values() for r in group}
+        heading = f"## {env_id} (R̄_e = {experts.pop():.1f})" if len(experts) == 1 else f"## {env_id}"
+        names = list(tables)
+        lines += [heading, "", "| env steps | " + " | ".join(f"{name} (n={len(configs[name])})" for name in names) + " |",
+                  "|---|" + "---|" * len(names)]  # fmt: skip
+        for step in steps:
+            cells = []
+            for name in names:
+                if step not in tables[name]:
+                    cells.append("-")
+                    continue
+                pairs = tables[name][step]
+                mean, sd = evaluate.mean_and_sd([value for value, _ in pairs])
+                percent = 100 * float(np.mean([value / expert for value, expert in pairs]))
+                cells.append(f"{_pm(mean, sd, 0)} ({percent:.1f} %)")
+                csv_rows.append([env_id, name, len(pairs), step, mean, sd, percent])
+            label = f"{step // 1000}k" if step % 1000 == 0 else str(step)
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    with open(os.path.join(out, "periodic_tests.csv"), "w", newline="") as file:
+        csv.writer(file).writerows(csv_rows)
+    title = "Periodic test return (--eval-every), μ ± σ over seeds, at the steps every seed of a configuration reached"
+    return _write_markdown(out, "periodic_tests.md", title, lines[:-1]) + ["periodic_tests.csv"]
+
+
 def _write_markdown(out: str, name: str, title: str, lines: list[str]) -> list[str]:
     with open(os.path.join(out, name), "w") as file:
         file.write(f"# {title}\n\n" + "\n".join(lines) + "\n")
@@ -358,6 +401,6 @@ def report(args: ReportArgs) -> tuple[list[str], list[str]]:
     except OSError as error:
         raise InputError(f"--out {args.out}: cannot make the folder ({error.strerror or error})") from None
     rows = summarize(runs, args.window)
-    written = write_tables(rows, args.out) + write_time_to_expert(runs, args.out, args.window)
+    written = write_tables(rows, args.out) + write_time_to_expert(runs, args.out, args.window) + write_periodic_tests(runs, args.out)
     written += plot_report(runs, rows, args.out, args.window)
     return written, skipped

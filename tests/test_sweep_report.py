@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, assert_input_error, only_run, run_script
 
+from common.report import collect_runs, write_periodic_tests
 from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
 
 CONFIGS = ["fixed", "adaptive=td3_sac_gail_adaptive.py --adapt-window 50"]
@@ -224,6 +225,30 @@ def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
     assert float(low["convergence_episode"]) == 15.0 and int(low["n_converged"]) == 2
     high = rows["alpha_0.001"]
     assert float(high["expert_surpassing_rate"]) == 50.0 and float(high["mean_return"]) == 15.0
+
+
+def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reached(tmp_path):
+    runs = tmp_path / "runs"
+    periodic = {("fixed", 1): [(50, 2.0), (100, 6.0)], ("fixed", 2): [(50, 4.0), (100, 10.0), (150, 12.0)],
+                ("adaptive", 1): [(50, 1.0), (100, 9.0), (150, 11.0)]}  # fmt: skip
+    for (config, seed), tests in periodic.items():
+        write_fake_run(runs / f"{config}_{seed}", "Hopper-v5", config, seed, 1e-3, [5.0, 15.0], [0.0] * 30)
+        with open(runs / f"{config}_{seed}" / "evals.csv", "w", newline="") as file:
+            csv.writer(file).writerows([["global_step", "mean_return"], *tests])
+    write_fake_run(runs / "no_periodic", "Walker2d-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+    out = tmp_path / "out"
+    out.mkdir()
+    assert write_periodic_tests(collect_runs(str(runs))[0], str(out)) == ["periodic_tests.md", "periodic_tests.csv"]
+    with open(out / "periodic_tests.csv") as file:
+        rows = {(row["config"], int(row["global_step"])): row for row in csv.DictReader(file)}
+    assert set(rows) == {("fixed", 50), ("fixed", 100), ("adaptive", 50), ("adaptive", 100), ("adaptive", 150)}  # 150: seed 1 stopped
+    assert float(rows["fixed", 100]["mean_return"]) == 8.0 and float(rows["fixed", 100]["mean_return_sd"]) == 2.0
+    assert int(rows["fixed", 100]["n"]) == 2 and float(rows["fixed", 100]["percent_of_expert_mean"]) == 80.0  # R_e = 10
+    text = (out / "periodic_tests.md").read_text()
+    assert "| env steps | adaptive (n=1) | fixed (n=2) |" in text
+    assert "| 100 | 9 ± 0 (90.0 %) | 8 ± 2 (80.0 %) |" in text and "| 150 | 11 ± 0 (110.0 %) | - |" in text
+    assert "Walker2d-v5" not in text  # no periodic tests, no table
+    assert write_periodic_tests(collect_runs(str(runs / "no_periodic"))[0], str(tmp_path / "none")) == []
 
 
 def test_report_skips_broken_runs_and_refuses_an_unusable_out(tmp_path):
