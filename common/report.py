@@ -282,6 +282,9 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    steps_ticks = FuncFormatter(lambda x, _: "0" if x == 0 else f"{x / 1e6:g}M" if abs(x) >= 1e6 else f"{x / 1e3:g}k")  # 250k, not 250000
 
     envs = sorted({r["env_id"] for r in runs})
     configs = list(dict.fromkeys(r["config"] for r in rows))
@@ -337,6 +340,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
             if not any(r[keys[0]] for r in runs if r["env_id"] == env_id):  # e.g. no controller trace for this env
                 axis.text(0.5, 0.5, "not in these runs", ha="center", va="center", transform=axis.transAxes, color="gray")
                 axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
+                axis.xaxis.set_major_formatter(steps_ticks)
                 continue
             for config in configs:
                 series = [(np.asarray(r[keys[0]], dtype=np.float64), np.asarray(r[keys[1]], dtype=np.float64))
@@ -359,6 +363,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                     axis.axhline(threshold, color="black", linestyle="--", linewidth=1)
                 axis.plot([], [], color="black", linestyle="--", linewidth=1, label="Γ* (gap controller)")
             axis.set(title=env_id, xlabel="env steps", ylabel=ylabel)
+            axis.xaxis.set_major_formatter(steps_ticks)
             axis.legend(fontsize=7)
         save(figure, name)
 
