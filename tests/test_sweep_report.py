@@ -1,6 +1,7 @@
 """benchmarks/sweep.py and `evaluate.py report` on tiny runs."""
 
 import csv
+import glob
 import json
 import os
 import shutil
@@ -298,6 +299,36 @@ def test_every_committed_report_regenerates_from_its_committed_runs(tmp_path):
     # the committed results parse, and each results/<name>/report is what `evaluate.py report` makes of them
     result = run_script(tmp_path, "benchmarks/reports.py", "--check", check=False)
     assert result.returncode == 0 and "all up to date" in result.stdout, result.stdout + result.stderr
+
+
+def markdown_tables(text):
+    """Each run of consecutive lines that start with "|": a table, its header first."""
+    tables, current = [], []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            current.append(line.rstrip())
+        elif current:
+            tables.append(current)
+            current = []
+    return tables
+
+
+def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them():
+    """A README table with a report's header (summary, time to expert, periodic tests) is rows of a
+    committed results/*/report/*.md with that header: none is typed in, none is stale."""
+    reports = {}
+    for path in glob.glob(os.path.join(ROOT, "results", "*", "report", "*.md")):
+        with open(path) as file:
+            for table in markdown_tables(file.read()):
+                reports.setdefault(table[0], set()).update(table[2:])
+    with open(os.path.join(ROOT, "README.md")) as file:
+        readme = markdown_tables(file.read())
+    checked = [table for table in readme if table[0].startswith(("| env | configuration |", "| env steps |"))]
+    assert len(checked) >= 3
+    for table in checked:
+        assert table[0] in reports, table[0]
+        stale = [row for row in table[2:] if row not in reports[table[0]]]
+        assert not stale, stale
 
 
 def test_the_report_check_names_a_stale_or_missing_file(tmp_path):
