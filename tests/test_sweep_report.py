@@ -331,6 +331,12 @@ def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them(
         assert not stale, stale
 
 
+def test_the_readme_shows_the_shipped_experts_table_as_expert_table_prints_it(tmp_path):
+    (printed,) = markdown_tables(run_script(tmp_path, "benchmarks/expert_table.py").stdout)
+    with open(os.path.join(ROOT, "README.md")) as file:
+        assert printed in markdown_tables(file.read())
+
+
 def test_the_report_check_names_a_stale_or_missing_file(tmp_path):
     shutil.copytree(os.path.join(ROOT, "results", "table2"), tmp_path / "results" / "table2")
     report_dir = tmp_path / "results" / "table2" / "report"
