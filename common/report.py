@@ -221,9 +221,9 @@ def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
 
 def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     """periodic_tests.md/.csv: per env, a row per step and a column per configuration, the --eval-every
-    test return at each step that every seed of the configuration reached, mu +- sigma over the seeds and as % of R_e: the checkpoints that a target such as
-    "95 % by 200k" or "never below fixed by more than one seed-SD" is read at. Nothing where no run has
-    periodic tests."""
+    test return at each step that every seed of the configuration reached, mu +- sigma over the seeds
+    and as % of R_e: the checkpoints that a target such as "95 % by 200k" or "never below fixed by more
+    than one seed-SD" is read at. Nothing where no run has periodic tests."""
     groups: dict[str, dict[str, list[dict]]] = {}
     for run in runs:
         if run["eval_steps"]:
