@@ -136,15 +136,19 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
         row["train_time_s"], row["train_time_s_sd"] = evaluate.mean_and_sd(times) if len(times) == len(group) else (None, None)
         rows.append(row)
     for env_id in sorted({run["env_id"] for run in runs}):  # the yardstick: the expert policy's own test
-        run = next((r for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]), None)
-        if run is None:
+        # Runs copy the test that sat beside the experts file when they ended, so a folder of runs made
+        # before and after that test was redone holds two: each distinct test is one sample of the row.
+        tests = {tuple(r["expert_policy_returns"]): r["expert_mean_return"] for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]}
+        if not tests:
             continue
-        returns, expert_mean = run["expert_policy_returns"], run["expert_mean_return"]
-        row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": 1, "seeds": [], "alpha": None, "expert_mean_return": expert_mean,
+        per_test = {"mean_return": [float(np.mean(returns)) for returns in tests],
+                    "expert_surpassing_rate": [evaluate.expert_surpassing_rate(returns, r_e) for returns, r_e in tests.items()],
+                    "normalized_return": [evaluate.normalized_return(float(np.mean(returns)), r_e) for returns, r_e in tests.items()],
+                    "reward_sd": [evaluate.reward_sd(returns) for returns in tests]}  # fmt: skip
+        row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": len(tests), "seeds": [], "alpha": None, "expert_mean_return": next(iter(tests.values())),
                "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0, "train_time_s": None, "train_time_s_sd": None}  # fmt: skip
-        for key, value in (("mean_return", float(np.mean(returns))), ("expert_surpassing_rate", evaluate.expert_surpassing_rate(returns, expert_mean)),
-                           ("normalized_return", evaluate.normalized_return(float(np.mean(returns)), expert_mean)), ("reward_sd", evaluate.reward_sd(returns))):  # fmt: skip
-            row[key], row[f"{key}_sd"] = value, 0.0
+        for key, values in per_test.items():
+            row[key], row[f"{key}_sd"] = evaluate.mean_and_sd(values)
         rows.append(row)
     return rows
 

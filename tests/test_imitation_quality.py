@@ -239,6 +239,19 @@ def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts,
     assert "| expert policy | 1 |" in table and "50.0 ± 0.0" in table
     assert "test_return.png" not in written and "exploration_weight.png" in written
 
+    # runs that copied two different tests of the expert (one redone between them): each distinct test is
+    # one sample of the row, however many runs carry it
+    run = next((folder / "runs").glob("*/"))
+    for copy, returns in (("same", yardstick["returns"]), ("redone", [expert_mean + 3.0, expert_mean + 1.0])):
+        shutil.copytree(run, folder / "runs" / copy)
+        redone = json.loads((folder / "runs" / copy / "eval.json").read_text())
+        redone["expert_policy"]["returns"] = returns
+        (folder / "runs" / copy / "eval.json").write_text(json.dumps(redone))
+    report(ReportArgs(runs=str(folder / "runs"), out=str(tmp_path / "report2")))
+    row = next(line for line in (tmp_path / "report2" / "summary.md").read_text().splitlines() if "| expert policy |" in line)
+    mean = f"{expert_mean + 0.5:.1f} ± 1.5"  # the means of the two tests: expert_mean - 1 and expert_mean + 2
+    assert row.startswith(f"| {LL} | expert policy | 2 | {mean} | 75.0 ± 25.0 |"), row
+
     # measured against another R_e, the yardstick is not this run's
     assert evaluate.expert_policy_report(str(folder / "experts" / f"{LL}.npz"), expert_mean + 5.0) is None
     assert evaluate.expert_policy_report(str(tmp_path / "elsewhere.npz"), expert_mean) is None
