@@ -121,10 +121,11 @@ def normalized_return(mean_return: float, expert_mean_return: float) -> float:
 # ---------------------------------------------------------------------------------------------------
 
 def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100,
-                      video_folder: Optional[str] = None, video_prefix: str = "test") -> list[float]:  # fmt: skip
+                      video_folder: Optional[str] = None, video_prefix: str = "test", endings: Optional[list] = None) -> list[float]:  # fmt: skip
     """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream. With
     `video_folder`, the first episode is also recorded there (gymnasium's RecordVideo); rendering does not
-    change the returns."""
+    change the returns. With `endings`, a list, each episode's (length, terminated) is appended to it:
+    terminated False is a truncation (the time limit)."""
     env = make_checked_env(env_id, **({"render_mode": "rgb_array"} if video_folder else {}))
     if video_folder:
         import gymnasium as gym
@@ -133,12 +134,15 @@ def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, s
     returns = []
     for episode_seed in derived_seeds(seed, "test", episodes):
         obs, _ = env.reset(seed=episode_seed)
-        episode_return, done = 0.0, False
+        episode_return, done, length = 0.0, False, 0
         while not done:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
             episode_return += float(reward)
             done = terminated or truncated
+            length += 1
         returns.append(episode_return)
+        if endings is not None:
+            endings.append((length, bool(terminated)))
     env.close()
     return returns
 
@@ -224,6 +228,14 @@ def format_report(report: dict) -> str:
     )
 
 
+def format_endings(report: dict) -> str:
+    """How a test's episodes ended, for the checkpoint re-test: terminated (a fall, a crash, a landing:
+    the environment's own end) against truncated (the time limit), with the mean length."""
+    lengths, terminated = report["lengths"], report["terminated"]
+    return (f"episodes: {sum(terminated)} terminated, {len(terminated) - sum(terminated)} truncated at the time limit | "
+            f"length {np.mean(lengths):.0f} ± {np.std(lengths):.0f}")
+
+
 @dataclass
 class Args:
     checkpoint: str
@@ -282,11 +294,13 @@ def evaluate_checkpoint(args: Args) -> dict:
         raise InputError(f"{args.checkpoint}: the actor does not fit {env_id}'s spaces")
     if not np.all(np.isfinite(action)):
         raise InputError(f"{args.checkpoint}: the actor's actions are not finite (NaN or inf in its weights?)")
-    returns = run_test_episodes(policy, env_id, seed, args.episodes)
+    endings: list[tuple[int, bool]] = []
+    returns = run_test_episodes(policy, env_id, seed, args.episodes, endings=endings)
     if not np.all(np.isfinite(returns)):
         raise InputError(f"{args.checkpoint}: the actor's test returns are not finite")
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
     report.update(test_report(returns, expert_mean_return))
+    report.update(lengths=[length for length, _ in endings], terminated=[ended for _, ended in endings])  # how each episode ended
     folder = os.path.dirname(os.path.abspath(args.checkpoint))
     if args.out is None and os.path.dirname(folder) == os.path.join(PROJECT_ROOT, "experts"):
         folder = os.path.join("recheck", os.path.basename(folder))  # never over the shipped yardstick unless asked
@@ -327,6 +341,7 @@ def main(argv: Optional[list[str]] = None) -> None:
         else:
             report = evaluate_checkpoint(tyro.cli(Args, args=argv))
             print(f"{format_report(report)} -> {report['eval_path']}")
+            print(format_endings(report))
     except InputError as error:
         fail(str(error))
 

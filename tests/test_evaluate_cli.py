@@ -26,9 +26,23 @@ def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
     assert report["expert_surpassing_rate"] == pytest.approx(100 * np.mean(returns > meta["expert_mean_return"]))
     assert report["normalized_return"] == pytest.approx(returns.mean() / meta["expert_mean_return"])
     assert "P_E" in result.stdout and "reward SD" in result.stdout
+    assert len(report["lengths"]) == len(report["terminated"]) == 3 and all(length >= 1 for length in report["lengths"])
+    ended = sum(report["terminated"])
+    assert f"episodes: {ended} terminated, {3 - ended} truncated at the time limit" in result.stdout
     # the protocol is deterministic: the same checkpoint and seed give the same returns
     run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3)
     assert json.loads((checkpoint.parent / "eval.json").read_text())["returns"] == report["returns"]
+
+
+def test_the_test_protocol_tells_a_termination_from_the_time_limit(monkeypatch):
+    """On the toy env, odd episodes terminate at step 3 and even ones are cut by the 4-step limit."""
+    import evaluate
+
+    monkeypatch.syspath_prepend(ROOT)  # so that gym.make can import tests.toy_env
+    endings = []
+    returns = evaluate.run_test_episodes(lambda obs: np.full(1, 0.5, np.float32), "tests.toy_env:ToyEnding-v0", 1, 4, endings=endings)
+    assert endings == [(3, True), (4, False), (3, True), (4, False)]
+    assert returns == [1.5, 2.0, 1.5, 2.0]
 
 
 def write_npz(path, **overrides):
