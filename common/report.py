@@ -112,6 +112,15 @@ def collect_runs(root: str) -> tuple[list[dict], list[str]]:
     return runs, skipped
 
 
+TEST_METRICS = ("mean_return", "expert_surpassing_rate", "normalized_return", "reward_sd")
+
+
+def metrics_over(tests: list[tuple[list[float], float]]) -> dict[str, tuple[float, float]]:
+    """mu and sigma of each of evaluate.test_report's metrics over tests, each (returns, R_e)."""
+    reports = [evaluate.test_report(returns, expert_mean) for returns, expert_mean in tests]
+    return {key: evaluate.mean_and_sd([report[key] for report in reports]) for key in TEST_METRICS}
+
+
 def summarize(runs: list[dict], window: int) -> list[dict]:
     """One row per (env, configuration): mu and sigma over seeds, recomputed from the raw returns."""
     groups: dict[tuple[str, str], list[dict]] = {}
@@ -119,17 +128,11 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
         groups.setdefault((run["env_id"], run["config"]), []).append(run)
     rows = []
     for (env_id, name), group in sorted(groups.items()):
-        per_seed = {
-            "mean_return": [float(np.mean(r["test_returns"])) for r in group],
-            "expert_surpassing_rate": [evaluate.expert_surpassing_rate(r["test_returns"], r["expert_mean_return"]) for r in group],
-            "normalized_return": [evaluate.normalized_return(float(np.mean(r["test_returns"])), r["expert_mean_return"]) for r in group],
-            "reward_sd": [evaluate.reward_sd(r["test_returns"]) for r in group],
-        }
         converged = [c for c in (evaluate.convergence_episode(r["returns"], window) for r in group) if c is not None]
         row = {"env_id": env_id, "config": name, "n": len(group), "seeds": sorted(r["seed"] for r in group),
                "alpha": group[0]["alpha"], "expert_mean_return": group[0]["expert_mean_return"]}  # fmt: skip
-        for key, values in per_seed.items():
-            row[key], row[f"{key}_sd"] = evaluate.mean_and_sd(values)
+        for key, (mean, sd) in metrics_over([(r["test_returns"], r["expert_mean_return"]) for r in group]).items():
+            row[key], row[f"{key}_sd"] = mean, sd
         row["convergence_episode"], row["convergence_episode_sd"] = evaluate.mean_and_sd(converged) if converged else (None, None)
         row["n_converged"] = len(converged)
         times = [r["train_time_s"] for r in group if r["train_time_s"] is not None]
@@ -141,14 +144,10 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
         tests = {tuple(r["expert_policy_returns"]): r["expert_mean_return"] for r in runs if r["env_id"] == env_id and r["expert_policy_returns"]}
         if not tests:
             continue
-        per_test = {"mean_return": [float(np.mean(returns)) for returns in tests],
-                    "expert_surpassing_rate": [evaluate.expert_surpassing_rate(returns, r_e) for returns, r_e in tests.items()],
-                    "normalized_return": [evaluate.normalized_return(float(np.mean(returns)), r_e) for returns, r_e in tests.items()],
-                    "reward_sd": [evaluate.reward_sd(returns) for returns in tests]}  # fmt: skip
         row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": len(tests), "seeds": [], "alpha": None, "expert_mean_return": next(iter(tests.values())),
                "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0, "train_time_s": None, "train_time_s_sd": None}  # fmt: skip
-        for key, values in per_test.items():
-            row[key], row[f"{key}_sd"] = evaluate.mean_and_sd(values)
+        for key, (mean, sd) in metrics_over(list(tests.items())).items():
+            row[key], row[f"{key}_sd"] = mean, sd
         rows.append(row)
     return rows
 
