@@ -115,10 +115,13 @@ def collect_runs(root: str) -> tuple[list[dict], list[str]]:
 TEST_METRICS = ("mean_return", "expert_surpassing_rate", "normalized_return", "reward_sd")
 
 
-def metrics_over(tests: list[tuple[list[float], float]]) -> dict[str, tuple[float, float]]:
-    """mu and sigma of each of evaluate.test_report's metrics over tests, each (returns, R_e)."""
+def metrics_over(tests: list[tuple[list[float], float]]) -> dict[str, float]:
+    """mu and sigma (as key and key_sd) of each of evaluate.test_report's metrics over tests, each (returns, R_e)."""
     reports = [evaluate.test_report(returns, expert_mean) for returns, expert_mean in tests]
-    return {key: evaluate.mean_and_sd([report[key] for report in reports]) for key in TEST_METRICS}
+    row = {}
+    for key in TEST_METRICS:
+        row[key], row[f"{key}_sd"] = evaluate.mean_and_sd([report[key] for report in reports])
+    return row
 
 
 def summarize(runs: list[dict], window: int) -> list[dict]:
@@ -131,8 +134,7 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
         converged = [c for c in (evaluate.convergence_episode(r["returns"], window) for r in group) if c is not None]
         row = {"env_id": env_id, "config": name, "n": len(group), "seeds": sorted(r["seed"] for r in group),
                "alpha": group[0]["alpha"], "expert_mean_return": group[0]["expert_mean_return"]}  # fmt: skip
-        for key, (mean, sd) in metrics_over([(r["test_returns"], r["expert_mean_return"]) for r in group]).items():
-            row[key], row[f"{key}_sd"] = mean, sd
+        row.update(metrics_over([(r["test_returns"], r["expert_mean_return"]) for r in group]))
         row["convergence_episode"], row["convergence_episode_sd"] = evaluate.mean_and_sd(converged) if converged else (None, None)
         row["n_converged"] = len(converged)
         times = [r["train_time_s"] for r in group if r["train_time_s"] is not None]
@@ -146,8 +148,7 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
             continue
         row = {"env_id": env_id, "config": EXPERT_POLICY_ROW, "n": len(tests), "seeds": [], "alpha": None, "expert_mean_return": next(iter(tests.values())),
                "convergence_episode": None, "convergence_episode_sd": None, "n_converged": 0, "train_time_s": None, "train_time_s_sd": None}  # fmt: skip
-        for key, (mean, sd) in metrics_over(list(tests.items())).items():
-            row[key], row[f"{key}_sd"] = mean, sd
+        row.update(metrics_over(list(tests.items())))
         rows.append(row)
     return rows
 
