@@ -111,8 +111,8 @@ class Args:
     """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
     exploration_scale: Literal["imitation", "unit"] = "imitation"
     """R^E's scale: imitation = z(h) SD_batch(R^I), so that w is exploration's share of the spread; unit = z(h)"""
-    absorbing_states: bool = True
-    """DAC's absorbing state after each termination, in the replay buffer, the expert data and D"""
+    absorbing_states: Optional[bool] = None
+    """DAC's absorbing state after each termination, in the replay buffer, the expert data and D; default: off on LunarLander, on elsewhere"""
     reseed_every: int = 10
     """reset the environment with a new seed every this many episodes (paper section III-A)"""
     exploration_weight: float = 0.1
@@ -453,6 +453,8 @@ def main(args: Args) -> None:
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
     if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
         args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
+    if args.absorbing_states is None:  # [choice] measured: on LunarLander they tested worse (the factor study)
+        args.absorbing_states = not args.env_id.startswith("LunarLander")
     args.expert_path = args.expert_path or default_expert_path(args.env_id)
     check_args(args)
     video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once

@@ -30,7 +30,7 @@ from common.expert_data import EXPERT_KEYS  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BUDGET = ("--seed", "1", "--total-timesteps", "20000", "--torch-threads", "1", "--no-cuda")
-GAIL = ("--eval-every", "10000", "--eval-every-episodes", "5", "--eval-episodes", "10", "--absorbing-states",
+GAIL = ("--eval-every", "10000", "--eval-every-episodes", "5", "--eval-episodes", "10", "--absorbing-states", "True",
         "--exploration-scale", "imitation")  # fmt: skip
 RUNS = {
     "adaptive_hopper": ("td3_sac_gail_adaptive.py", "--env-id", "Hopper-v5", *BUDGET, *GAIL, "--controller", "gap",

@@ -49,6 +49,7 @@ def test_a_short_run_writes_every_output(tiny_experts, script, env_id):
     total, learning_starts = BUDGET.get(env_id, (400, 100))
     assert config["env_id"] == env_id and config["total_timesteps"] == total
     assert config["reward_type"] == ("airl" if env_id.startswith("LunarLander") else "gail")
+    assert config["absorbing_states"] is (not env_id.startswith("LunarLander"))
 
     logged = scalars(run_dir)
     expected = COMMON_SCALARS | ({"adapt/progress", "adapt/signal", "adapt/exploration_weight"} if adaptive else set())

@@ -158,7 +158,7 @@ def test_a_termination_leads_into_the_absorbing_state_and_a_truncation_does_not(
 
 
 def test_without_absorbing_states_a_termination_cuts_the_bootstrap(tmp_path):
-    rows = toy_replay_buffer(tmp_path, "--no-absorbing-states")
+    rows = toy_replay_buffer(tmp_path, "--absorbing-states", "False")
     assert len(rows) == 14 and all(row[0][2] == 0.0 and row[2][2] == 0.0 for row in rows)
     assert rows[2][3] == 1.0 and rows[2][2] == [3.0, 1.0, 0.0]  # the true s', terminated
     assert [row[3] for row in rows].count(1.0) == 2
