@@ -42,6 +42,8 @@ def read_run(run_dir: str) -> dict:
         raise InputError(f"{run_dir}: unreadable config.json ({type(error).__name__}: {error})") from None
     alpha = config.get("alpha")
     alpha = alpha if isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and math.isfinite(alpha) else None
+    eval_every = config.get("eval_every")  # the periodic tests' interval: a test at step t belongs to checkpoint t - t % eval_every
+    eval_every = eval_every if isinstance(eval_every, int) and not isinstance(eval_every, bool) and eval_every > 0 else None
     try:
         with open(os.path.join(run_dir, "episodes.csv"), newline="") as file:
             rows = list(csv.DictReader(file))
@@ -74,7 +76,7 @@ def read_run(run_dir: str) -> dict:
     gap_steps, gaps = _read_series(os.path.join(run_dir, "controller.csv"), "imitation_gap")  # an adaptive run's trace
     threshold = config.get("gap_threshold") if config.get("controller") == "gap" else None
     threshold = float(threshold) if isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold) else None
-    return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha,
+    return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha, "eval_every": eval_every,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
             "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
             "gap_steps": gap_steps, "gaps": gaps, "gap_threshold": threshold,
@@ -225,20 +227,23 @@ def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
 
 def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     """periodic_tests.md/.csv: per env, a row per step and a column per configuration, the --eval-every
-    test return at each step that every seed of the configuration reached, mu +- sigma over the seeds
+    test return at each checkpoint that every seed of the configuration reached, mu +- sigma over the seeds
     and as % of R_e: the checkpoints that a target such as "95 % by 200k" or "never below fixed by more
-    than one seed-SD" is read at. Nothing where no run has periodic tests."""
+    than one seed-SD" is read at. A test belongs to the multiple of the run's eval_every at or below its
+    step, so PPO's tests (made at the end of the first rollout past each multiple) share a row with the
+    others, and the cell says the step it was made at. Nothing where no run has periodic tests."""
     groups: dict[str, dict[str, list[dict]]] = {}
     for run in runs:
         if run["eval_steps"]:
             groups.setdefault(run["env_id"], {}).setdefault(run["config"], []).append(run)
     if not groups:
         return []
-    lines, csv_rows = [], [["env_id", "config", "n", "global_step", "mean_return", "mean_return_sd", "percent_of_expert_mean"]]
+    lines, csv_rows = [], [["env_id", "config", "n", "checkpoint", "global_step", "mean_return", "mean_return_sd", "percent_of_expert_mean"]]
     for env_id, configs in sorted(groups.items()):
-        tables = {}  # configuration -> step -> [(test return, that run's R_e)], one pair per seed
+        tables = {}  # configuration -> checkpoint -> [(test return, that run's R_e, the test's step)], one per seed
         for name, group in sorted(configs.items()):
-            at_step = [{step: (value, r["expert_mean_return"]) for step, value in zip(r["eval_steps"], r["eval_returns"])} for r in group]
+            at_step = [{step - step % (r["eval_every"] or 1): (value, r["expert_mean_return"], step)
+                        for step, value in zip(r["eval_steps"], r["eval_returns"])} for r in group]  # fmt: skip
             tables[name] = {step: [tests[step] for tests in at_step] for step in sorted(set.intersection(*(set(t) for t in at_step)))}
         steps = sorted(set().union(*tables.values()))
         experts = {r["expert_mean_return"] for group in configs.values() for r in group}
@@ -252,11 +257,13 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
                 if step not in tables[name]:
                     cells.append("-")
                     continue
-                pairs = tables[name][step]
-                mean, sd = evaluate.mean_and_sd([value for value, _ in pairs])
-                percent = 100 * float(np.mean([value / expert for value, expert in pairs]))
-                cells.append(f"{_pm(mean, sd, 0)} ({percent:.1f} %)")
-                csv_rows.append([env_id, name, len(pairs), step, mean, sd, percent])
+                tests = tables[name][step]
+                mean, sd = evaluate.mean_and_sd([value for value, _, _ in tests])
+                percent = 100 * float(np.mean([value / expert for value, expert, _ in tests]))
+                made_at = sorted({at for _, _, at in tests})
+                at = "" if made_at == [step] else f", at {'/'.join(str(s) for s in made_at)}"
+                cells.append(f"{_pm(mean, sd, 0)} ({percent:.1f} %{at})")
+                csv_rows.append([env_id, name, len(tests), step, max(made_at), mean, sd, percent])
             label = f"{step // 1000}k" if step % 1000 == 0 else str(step)
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")

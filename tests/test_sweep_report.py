@@ -252,6 +252,27 @@ def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reache
     assert write_periodic_tests(collect_runs(str(runs / "no_periodic"))[0], str(tmp_path / "none")) == []
 
 
+def test_a_test_made_past_its_checkpoint_shares_the_checkpoints_row(tmp_path):
+    # PPO tests at the end of the first rollout past each multiple of eval_every: 51 and 102 for eval_every 50
+    runs = tmp_path / "runs"
+    for config, tests in (("fixed", [(50, 2.0), (100, 6.0)]), ("ppo_gail", [(51, 3.0), (102, 7.0), (153, 9.0)])):
+        folder = runs / config
+        write_fake_run(folder, "Hopper-v5", config, 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+        config_json = json.loads((folder / "config.json").read_text())
+        (folder / "config.json").write_text(json.dumps({**config_json, "eval_every": 50}))
+        with open(folder / "evals.csv", "w", newline="") as file:
+            csv.writer(file).writerows([["global_step", "mean_return"], *tests])
+    out = tmp_path / "out"
+    out.mkdir()
+    write_periodic_tests(collect_runs(str(runs))[0], str(out))
+    text = (out / "periodic_tests.md").read_text()
+    assert "| 50 | 2 ± 0 (20.0 %) | 3 ± 0 (30.0 %, at 51) |" in text
+    assert "| 100 | 6 ± 0 (60.0 %) | 7 ± 0 (70.0 %, at 102) |" in text and "| 150 | - | 9 ± 0 (90.0 %, at 153) |" in text
+    with open(out / "periodic_tests.csv") as file:
+        rows = {(row["config"], int(row["checkpoint"])): int(row["global_step"]) for row in csv.DictReader(file)}
+    assert rows == {("fixed", 50): 50, ("fixed", 100): 100, ("ppo_gail", 50): 51, ("ppo_gail", 100): 102, ("ppo_gail", 150): 153}
+
+
 def test_report_skips_broken_runs_and_refuses_an_unusable_out(tmp_path):
     runs = tmp_path / "runs"
     write_fake_run(runs / "good", "Hopper-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
