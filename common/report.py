@@ -226,7 +226,7 @@ def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
 
 
 def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
-    """periodic_tests.md/.csv: per env, a row per step and a column per configuration, the --eval-every
+    """periodic_tests.md/.csv: per env, a row per checkpoint and a column per configuration, the --eval-every
     test return at each checkpoint that every seed of the configuration reached, mu +- sigma over the seeds
     and as % of R_e: the checkpoints that a target such as "95 % by 200k" or "never below fixed by more
     than one seed-SD" is read at. A test belongs to the multiple of the run's eval_every at or below its
