@@ -261,8 +261,8 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
                 mean, sd = evaluate.mean_and_sd([value for value, _, _ in tests])
                 percent = 100 * float(np.mean([value / expert for value, expert, _ in tests]))
                 made_at = sorted({at for _, _, at in tests})
-                at = "" if made_at == [step] else f", at {'/'.join(str(s) for s in made_at)}"
-                cells.append(f"{_pm(mean, sd, 0)} ({percent:.1f} %{at})")
+                where = "" if made_at == [step] else f", at {'/'.join(str(s) for s in made_at)}"
+                cells.append(f"{_pm(mean, sd, 0)} ({percent:.1f} %{where})")
                 csv_rows.append([env_id, name, len(tests), step, max(made_at), mean, sd, percent])
             label = f"{step // 1000}k" if step % 1000 == 0 else str(step)
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
