@@ -1,6 +1,8 @@
 """Copy the small files of each *finished* run (the ones with an eval.json) from a sweep's working folder
 into a results folder that is committed: config.json, episodes.csv, evals.csv and eval.json, never the
-checkpoints, models, logs or event files. Unfinished runs are left where they are.
+checkpoints, models, logs or event files. Unfinished runs are left where they are. A finished run is
+copied again on every call, so the sweep's copy wins; a destination file that differed (one re-evaluated
+in the results folder only, say) is named as replaced, so that `git diff` can bring it back.
 
 An adaptive run's controller trace (the `adapt/*` scalars: g^_t, g_t, the imitation gap and w, one row per
 controller update) is read from its tensorboard event files, which are too large to commit, and written
@@ -12,6 +14,7 @@ as a small controller.csv beside the others; `evaluate.py report` plots the gap 
 from __future__ import annotations
 
 import csv
+import filecmp
 import glob
 import os
 import shutil
@@ -58,18 +61,23 @@ def main(args: Args) -> None:
     if not os.path.isdir(args.source):
         raise SystemExit(f"error: --source {args.source}: not a folder")
     finished = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(args.source, "**", "eval.json"), recursive=True))
-    copied = 0
+    copied, replaced = 0, []
     for run_dir in finished:
         target = os.path.join(args.dest, os.path.relpath(run_dir, args.source))
         os.makedirs(target, exist_ok=True)
         for name in SMALL_FILES:
-            if os.path.exists(os.path.join(run_dir, name)):
-                shutil.copy2(os.path.join(run_dir, name), os.path.join(target, name))
+            source, destination = os.path.join(run_dir, name), os.path.join(target, name)
+            if os.path.exists(source):
+                if os.path.exists(destination) and not filecmp.cmp(source, destination, shallow=False):
+                    replaced.append(destination)
+                shutil.copy2(source, destination)
         trace = controller_trace(run_dir)
         if trace:
             write_controller_csv(trace, os.path.join(target, "controller.csv"))
         copied += 1
     print(f"{copied} finished runs copied from {args.source} to {args.dest}")
+    for path in replaced:
+        print(f"replaced, it differed from the sweep's copy: {path}")
 
 
 if __name__ == "__main__":

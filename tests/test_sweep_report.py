@@ -129,6 +129,11 @@ def test_collect_writes_the_controller_trace_and_the_report_plots_the_gap(sweep,
     traces = sorted((tmp_path / "collected").glob("Hopper-v5/*/seed_*/runs/*/controller.csv"))
     assert {t.parts[-5] for t in traces} == {"adaptive"} and len(traces) == 2  # the fixed script has no controller
     assert not list((tmp_path / "collected").rglob("events.out.tfevents.*"))
+    edited = sorted((tmp_path / "collected").glob("Hopper-v5/fixed/seed_1/runs/*/eval.json"))[0]
+    edited.write_text(edited.read_text().replace("{", '{"edited": 1, ', 1))  # as if re-evaluated here only
+    again = run_script(folder, "benchmarks/collect_results.py", "--source", "results", "--dest", tmp_path / "collected")
+    assert again.stdout.count("replaced") == 1 and str(edited) in again.stdout
+    assert '"edited"' not in edited.read_text()  # the sweep's copy wins
     with open(traces[0], newline="") as file:
         rows = list(csv.DictReader(file))
     # --adapt-window 50 after --learning-starts 100: an update every 50 steps once 2K transitions exist
