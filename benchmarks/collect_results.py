@@ -61,7 +61,7 @@ def main(args: Args) -> None:
     if not os.path.isdir(args.source):
         raise SystemExit(f"error: --source {args.source}: not a folder")
     finished = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(args.source, "**", "eval.json"), recursive=True))
-    copied, replaced = 0, []
+    replaced = []
     for run_dir in finished:
         target = os.path.join(args.dest, os.path.relpath(run_dir, args.source))
         os.makedirs(target, exist_ok=True)
@@ -74,8 +74,7 @@ def main(args: Args) -> None:
         trace = controller_trace(run_dir)
         if trace:
             write_controller_csv(trace, os.path.join(target, "controller.csv"))
-        copied += 1
-    print(f"{copied} finished runs copied from {args.source} to {args.dest}")
+    print(f"{len(finished)} finished runs copied from {args.source} to {args.dest}")
     for path in replaced:
         print(f"replaced, it differed from the sweep's copy: {path}")
 
