@@ -73,12 +73,13 @@ def read_run(run_dir: str) -> dict:
     train_time = report.get("train_time_s")  # the training wall time, where the script records it; optional
     train_time = float(train_time) if isinstance(train_time, (int, float)) and not isinstance(train_time, bool) and math.isfinite(train_time) else None
     eval_steps, eval_returns = _read_series(os.path.join(run_dir, "evals.csv"), "mean_return")  # --eval-every's tests
+    eval_checkpoints = _read_checkpoints(os.path.join(run_dir, "evals.csv"), eval_steps, eval_every)
     gap_steps, gaps = _read_series(os.path.join(run_dir, "controller.csv"), "imitation_gap")  # an adaptive run's trace
     threshold = config.get("gap_threshold") if config.get("controller") == "gap" else None
     threshold = float(threshold) if isinstance(threshold, (int, float)) and not isinstance(threshold, bool) and math.isfinite(threshold) else None
     return {"dir": run_dir, "env_id": env_id, "config": name, "seed": seed, "alpha": alpha, "eval_every": eval_every,
             "steps": steps, "returns": returns, "weights": weights, "test_returns": test_returns,
-            "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns,
+            "expert_mean_return": expert_mean, "eval_steps": eval_steps, "eval_returns": eval_returns, "eval_checkpoints": eval_checkpoints,
             "gap_steps": gap_steps, "gaps": gaps, "gap_threshold": threshold,
             "expert_policy_returns": [r for r in expert_policy_returns if math.isfinite(r)], "train_time_s": train_time}  # fmt: skip
 
@@ -93,6 +94,21 @@ def _read_series(path: str, column: str) -> tuple[list[int], list[float]]:
         return [int(row["global_step"]) for row in rows], [float(row[column]) for row in rows]
     except (OSError, ValueError, KeyError, TypeError, csv.Error) as error:
         raise InputError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
+
+
+def _read_checkpoints(path: str, steps: list[int], eval_every) -> list[int]:
+    """The checkpoint each periodic test belongs to: the multiple of eval_every at or below its step, or,
+    where evals.csv names it in a `checkpoint` column (benchmarks/snapshot_tests.py, for runs of scripts
+    without --eval-every), that."""
+    if steps:
+        with open(path, newline="") as file:
+            rows = list(csv.DictReader(file))
+        if rows and "checkpoint" in rows[0]:
+            try:
+                return [int(row["checkpoint"]) for row in rows]
+            except (ValueError, TypeError) as error:
+                raise InputError(f"{path}: unreadable checkpoint column ({type(error).__name__}: {error})") from None
+    return [step - step % (eval_every or 1) for step in steps]
 
 
 def collect_runs(root: str) -> tuple[list[dict], list[str]]:
@@ -230,8 +246,8 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     test return at each checkpoint that every seed of the configuration reached, mu +- sigma over the seeds
     and as % of R_e: the checkpoints that a target such as "95 % by 200k" or "never below fixed by more
     than one seed-SD" is read at. A test belongs to the multiple of the run's eval_every at or below its
-    step, so PPO's tests (made at the end of the first rollout past each multiple) share a row with the
-    others, and the cell says the step it was made at. Nothing where no run has periodic tests."""
+    step (or the one its evals.csv names), so PPO's tests (made at the end of the first rollout past each
+    multiple) share a row with the others, and the cell says the step it was made at. Nothing where no run has periodic tests."""
     groups: dict[str, dict[str, list[dict]]] = {}
     for run in runs:
         if run["eval_steps"]:
@@ -242,8 +258,8 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     for env_id, configs in sorted(groups.items()):
         tables = {}  # configuration -> checkpoint -> [(test return, that run's R_e, the test's step)], one per seed
         for name, group in sorted(configs.items()):
-            at_step = [{step - step % (r["eval_every"] or 1): (value, r["expert_mean_return"], step)
-                        for step, value in zip(r["eval_steps"], r["eval_returns"])} for r in group]  # fmt: skip
+            at_step = [{checkpoint: (value, r["expert_mean_return"], step)
+                        for checkpoint, step, value in zip(r["eval_checkpoints"], r["eval_steps"], r["eval_returns"])} for r in group]  # fmt: skip
             tables[name] = {step: [tests[step] for tests in at_step] for step in sorted(set.intersection(*(set(t) for t in at_step)))}
         steps = sorted(set().union(*tables.values()))
         experts = {r["expert_mean_return"] for group in configs.values() for r in group}

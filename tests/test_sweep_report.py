@@ -5,13 +5,20 @@ import glob
 import json
 import os
 import shutil
+import sys
 
 import numpy as np
 import pytest
+import torch
 from conftest import ROOT, assert_input_error, only_run, run_script
 
+import evaluate
 from common.report import collect_runs, write_periodic_tests
 from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
+
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+from collect_results import controller_trace  # noqa: E402
+import snapshot_tests  # noqa: E402
 
 CONFIGS = ["fixed", "adaptive=td3_sac_gail_adaptive.py --adapt-window 50"]
 TINY = ["--envs", "Hopper-v5", "--total-timesteps", 300, "--eval-episodes", 3, "--extra=--learning-starts 100 --batch-size 64"]
@@ -148,12 +155,7 @@ def test_collect_writes_the_controller_trace_and_the_report_plots_the_gap(sweep,
 
 def test_the_controller_trace_of_a_resumed_run_keeps_the_later_segment(tmp_path):
     # a resumed run writes one event file per segment; steps logged again after the resume replace the first
-    import sys
-
     from torch.utils.tensorboard import SummaryWriter
-
-    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
-    from collect_results import controller_trace
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
@@ -276,6 +278,75 @@ def test_a_test_made_past_its_checkpoint_shares_the_checkpoints_row(tmp_path):
     with open(out / "periodic_tests.csv") as file:
         rows = {(row["config"], int(row["checkpoint"])): int(row["global_step"]) for row in csv.DictReader(file)}
     assert rows == {("fixed", 50): 50, ("fixed", 100): 100, ("ppo_gail", 50): 51, ("ppo_gail", 100): 102, ("ppo_gail", 150): 153}
+
+
+def _lunar_actor_checkpoint(run_dir, step, weight):
+    """A checkpoint.pt as the GAIL scripts save it, holding a small untrained LunarLander actor, at `step`."""
+    torch.manual_seed(step)
+    trunk, mean = torch.nn.Sequential(torch.nn.Linear(8, 16), torch.nn.ReLU(), torch.nn.Linear(16, 16)), torch.nn.Linear(16, 2)
+    actor = {**{f"trunk.{k}": v for k, v in trunk.state_dict().items()}, **{f"mean.{k}": v for k, v in mean.state_dict().items()},
+             "action_scale": torch.ones(2), "action_bias": torch.zeros(2)}  # fmt: skip
+    torch.save({"actor": actor, "args": {"env_id": "LunarLanderContinuous-v3", "seed": 1}, "global_step": step,
+                "exploration_weight": weight, "replay_buffer": {}}, run_dir / "checkpoint.pt")  # fmt: skip
+
+
+def _episodes_to(run_dir, step):
+    with open(run_dir / "episodes.csv", "w", newline="") as file:
+        csv.writer(file).writerows([["episode", "global_step", "return", "length", "exploration_weight"], [1, step, -100.0, step, 0.1]])
+
+
+def test_snapshot_tests_copy_the_actor_at_each_multiple_and_test_it_into_evals_csv(tmp_path):
+    run_dir = tmp_path / "sweep" / "LunarLanderContinuous-v3" / "old" / "seed_1" / "runs" / "r"
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps({"env_id": "LunarLanderContinuous-v3", "exp_name": "old", "seed": 1}))
+    take = lambda: snapshot_tests.take_snapshot(str(run_dir), 1000)  # noqa: E731
+    _episodes_to(run_dir, 900)
+    assert take() is None  # no multiple passed yet
+    _episodes_to(run_dir, 1300)
+    assert take() is None  # passed, but no checkpoint written yet
+    _lunar_actor_checkpoint(run_dir, 950, 0.3)
+    assert take() is None  # the newest checkpoint is from before the multiple: wait for the next one
+    _lunar_actor_checkpoint(run_dir, 1200, 0.3)
+    assert take().endswith("step_1000.pt")
+    _lunar_actor_checkpoint(run_dir, 1900, 0.2)
+    assert take() is None  # the multiple has its copy
+    _episodes_to(run_dir, 3400)
+    _lunar_actor_checkpoint(run_dir, 3300, 0.1)
+    assert take().endswith("step_3000.pt")  # 2000 was passed unseen: it stays missing
+    args = snapshot_tests.Args(source=[str(tmp_path / "sweep")], test=True, episodes=2, experts_dir=os.path.join(ROOT, "experts"))
+    rows = snapshot_tests.test_snapshots(str(run_dir), args)
+    with open(run_dir / "evals.csv") as file:
+        written = list(csv.DictReader(file))
+    assert [(r["checkpoint"], r["global_step"], r["exploration_weight"]) for r in written] == [("1000", "1200", "0.3"), ("3000", "3300", "0.1")]
+    snapshot = torch.load(run_dir / "snapshots" / "step_1000.pt", weights_only=False)
+    policy = evaluate.deterministic_policy(snapshot["actor"])
+    expected = evaluate.run_test_episodes(policy, "LunarLanderContinuous-v3", 1, 2)  # the test protocol's seeds for seed 1
+    assert rows[0]["mean_return"] == pytest.approx(float(np.mean(expected)))
+    assert float(written[0]["mean_return"]) == pytest.approx(float(np.mean(expected)))
+    (run_dir / "eval.json").write_text(json.dumps({"returns": [1.0], "expert_mean_return": 200.0}))
+    out = tmp_path / "out"
+    out.mkdir()
+    write_periodic_tests(collect_runs(str(tmp_path / "sweep"))[0], str(out))
+    text = (out / "periodic_tests.md").read_text()
+    assert "| 1k |" in text and ", at 1200)" in text and "| 3k |" in text and ", at 3300)" in text and "| 2k |" not in text
+
+
+def test_snapshot_tests_keep_an_eval_every_evals_csv_and_refuse_bad_input(tmp_path):
+    run_dir = tmp_path / "sweep" / "r"
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps({"env_id": "LunarLanderContinuous-v3", "exp_name": "fixed", "seed": 1}))
+    _episodes_to(run_dir, 1500)
+    _lunar_actor_checkpoint(run_dir, 1200, 0.1)
+    (run_dir / "evals.csv").write_text("global_step,mean_return\n1000,5.0\n")
+    result = run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "sweep", "--every", 1000, "--test", check=False)
+    assert result.returncode == 0 and not (run_dir / "snapshots").exists()  # nothing copied, nothing tested
+    assert snapshot_tests.take_snapshot(str(run_dir), 1000).endswith("step_1000.pt")
+    result = run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "sweep", "--every", 1000, "--test", check=False)
+    assert_input_error(result, "evals.csv", "--eval-every", "not replaced")
+    assert (run_dir / "evals.csv").read_text() == "global_step,mean_return\n1000,5.0\n"
+    assert_input_error(run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "sweep", check=False), "--follow or --test")
+    assert_input_error(run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "nowhere", "--test", check=False),
+                       "--source", "not a folder")  # fmt: skip
 
 
 def test_report_skips_broken_runs_and_refuses_an_unusable_out(tmp_path):
