@@ -96,7 +96,7 @@ def _read_series(path: str, column: str) -> tuple[list[int], list[float]]:
         raise InputError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
 
 
-def _read_checkpoints(path: str, steps: list[int], eval_every) -> list[int]:
+def _read_checkpoints(path: str, steps: list[int], eval_every: int | None) -> list[int]:
     """The checkpoint each periodic test belongs to: the multiple of eval_every at or below its step, or,
     where evals.csv names it in a `checkpoint` column (benchmarks/snapshot_tests.py, for runs of scripts
     without --eval-every), that."""
@@ -247,7 +247,8 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     and as % of R_e: the checkpoints that a target such as "95 % by 200k" or "never below fixed by more
     than one seed-SD" is read at. A test belongs to the multiple of the run's eval_every at or below its
     step (or the one its evals.csv names), so PPO's tests (made at the end of the first rollout past each
-    multiple) share a row with the others, and the cell says the step it was made at. Nothing where no run has periodic tests."""
+    multiple) share a row with the others, and the cell says the step it was made at. Nothing where no
+    run has periodic tests."""
     groups: dict[str, dict[str, list[dict]]] = {}
     for run in runs:
         if run["eval_steps"]:
