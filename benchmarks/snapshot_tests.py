@@ -74,16 +74,21 @@ def taken(run_dir: str) -> dict[int, str]:
 
 def take_snapshot(run_dir: str, every: int) -> str | None:
     """Copy the actor out of the run's checkpoint.pt if that checkpoint is the first one at or past a
-    multiple of `every` that has no copy yet. Returns the copy's path, or None."""
+    multiple of `every` that has no copy yet. Returns the copy's path, or None; a checkpoint that is not a
+    GAIL script's (no actor) is an InputError, which --follow names once and then skips that run."""
     have = taken(run_dir)
     if not any(multiple not in have for multiple in range(every, last_step(run_dir) + 1, every)):
         return None  # cheap: the checkpoint is read only once the run has passed a multiple without a copy
+    path = os.path.join(run_dir, "checkpoint.pt")
     try:
-        checkpoint = torch.load(os.path.join(run_dir, "checkpoint.pt"), map_location="cpu", weights_only=False)
-        step = int(checkpoint["global_step"])
-        snapshot = {key: checkpoint[key] for key in ("actor", "args", "exploration_weight", "activation", "action_output") if key in checkpoint}
-    except (OSError, EOFError, RuntimeError, KeyError, TypeError, ValueError):
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except (OSError, EOFError, RuntimeError, ValueError):
         return None  # not written yet, or mid-replace: the next look tries again
+    missing = [key for key in ("global_step", "actor", "args") if key not in checkpoint] if isinstance(checkpoint, dict) else ["dict"]
+    if missing:
+        raise InputError(f"{path}: not a GAIL script's checkpoint (no {', '.join(missing)})")
+    step = int(checkpoint["global_step"])
+    snapshot = {key: checkpoint[key] for key in ("actor", "args", "exploration_weight", "activation", "action_output") if key in checkpoint}
     multiple = step - step % every
     if multiple < every or multiple in have:
         return None
@@ -96,9 +101,15 @@ def take_snapshot(run_dir: str, every: int) -> str | None:
 
 def follow(args: Args) -> None:
     print(f"copying the actors of the runs under {' '.join(args.source)} at each multiple of {args.every} steps; Ctrl-C stops", flush=True)
+    refused: set[str] = set()
     while True:
-        for run_dir in run_dirs(args.source):
-            path = take_snapshot(run_dir, args.every)
+        for run_dir in sorted(set(run_dirs(args.source)) - refused):
+            try:
+                path = take_snapshot(run_dir, args.every)
+            except InputError as error:
+                refused.add(run_dir)  # named once, then left alone
+                print(f"error: {error}; its run is skipped", flush=True)
+                continue
             if path:
                 print(f"{time.strftime('%H:%M:%S')} {path}", flush=True)
         time.sleep(args.poll)

@@ -344,6 +344,10 @@ def test_snapshot_tests_keep_an_eval_every_evals_csv_and_refuse_bad_input(tmp_pa
     result = run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "sweep", "--every", 1000, "--test", check=False)
     assert_input_error(result, "evals.csv", "--eval-every", "not replaced")
     assert (run_dir / "evals.csv").read_text() == "global_step,mean_return\n1000,5.0\n"
+    _episodes_to(run_dir, 2500)
+    torch.save({"global_step": 2100, "policy": {}}, run_dir / "checkpoint.pt")  # another script's checkpoint
+    with pytest.raises(snapshot_tests.InputError, match="checkpoint.pt: not a GAIL script's checkpoint .no actor, args"):
+        snapshot_tests.take_snapshot(str(run_dir), 1000)
     assert_input_error(run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "sweep", check=False), "--follow or --test")
     assert_input_error(run_script(tmp_path, "benchmarks/snapshot_tests.py", "--source", tmp_path / "nowhere", "--test", check=False),
                        "--source", "not a folder")  # fmt: skip
