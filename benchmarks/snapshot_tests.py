@@ -27,11 +27,12 @@ import torch
 import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from common.experiment import EVALS_HEADER  # noqa: E402
 from common.expert_data import load_expert_mean_return  # noqa: E402
 from common.files import InputError, fail  # noqa: E402
 import evaluate  # noqa: E402
 
-COLUMNS = ["checkpoint", "global_step", "mean_return", "reward_sd", "expert_surpassing_rate", "normalized_return", "exploration_weight"]
+COLUMNS = ["checkpoint", *EVALS_HEADER]  # --eval-every's evals.csv, and the multiple each copy belongs to
 
 
 @dataclass
