@@ -324,6 +324,13 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         figure.suptitle(title)
         return figure, axes[0]
 
+    def two_rows(title):  # P_E above, the normalised return below, a column per env
+        figure, axes = plt.subplots(2, len(envs), figsize=(max(5.0, 4.5 * len(envs)), 6.4), squeeze=False)
+        figure.suptitle(title)
+        return figure, axes
+
+    measures = (("expert_surpassing_rate", "P_E (%)"), ("normalized_return", "test mean / expert mean"))
+
     def save(figure, name):
         figure.tight_layout()
         figure.savefig(os.path.join(out, name), dpi=110)
@@ -395,25 +402,27 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
             axis.legend(fontsize=7)
         save(figure, name)
 
-    # P_E against alpha, where a configuration family varies alpha
-    by_alpha = [r for r in rows if r["alpha"] is not None]
-    if len({r["alpha"] for r in by_alpha}) > 1:
-        figure, axes = panels("Expert-surpassing rate against α, mean ± SD over seeds")
-        for axis, env_id in zip(axes, envs):
-            points = sorted((r["alpha"], r["expert_surpassing_rate"], r["expert_surpassing_rate_sd"]) for r in by_alpha
-                            if r["env_id"] == env_id and r["alpha"] > 0)  # fmt: skip
-            if points:
-                alphas, means, sds = map(np.array, zip(*points))
-                axis.errorbar(alphas, means, yerr=sds, marker="o", capsize=3)
-            axis.set(title=env_id, xlabel="α", ylabel="P_E (%)", xscale="log", ylim=(0, 100))
+    # P_E and the normalised return against alpha (Fig. 3), where an env's runs try more than one alpha > 0
+    by_alpha = {env_id: sorted(((r["alpha"], r) for r in rows if r["env_id"] == env_id and r["alpha"] is not None and r["alpha"] > 0),
+                               key=lambda point: point[0]) for env_id in envs}  # fmt: skip
+    if any(len({alpha for alpha, _ in points}) > 1 for points in by_alpha.values()):
+        figure, axes = two_rows("Against α, mean ± SD over seeds")
+        for column, env_id in enumerate(envs):
+            alphas, points = [alpha for alpha, _ in by_alpha[env_id]], [r for _, r in by_alpha[env_id]]
+            for row_index, (key, label) in enumerate(measures):
+                axis = axes[row_index][column]
+                if points:
+                    axis.errorbar(alphas, [r[key] for r in points], yerr=[r[f"{key}_sd"] for r in points], marker="o", capsize=3)
+                axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
+                if row_index == 0:
+                    axis.set_ylim(0, 100)
         save(figure, "pe_vs_alpha.png")
 
     # the ablation: P_E and the normalised return per configuration
-    figure, axes = plt.subplots(2, len(envs), figsize=(max(5.0, 4.5 * len(envs)), 6.4), squeeze=False)
-    figure.suptitle("Configurations compared, mean ± SD over seeds")
+    figure, axes = two_rows("Configurations compared, mean ± SD over seeds")
     for column, env_id in enumerate(envs):
         present = [r for r in rows if r["env_id"] == env_id]
-        for row_index, (key, label) in enumerate((("expert_surpassing_rate", "P_E (%)"), ("normalized_return", "test mean / expert mean"))):
+        for row_index, (key, label) in enumerate(measures):
             axis = axes[row_index][column]
             axis.bar(range(len(present)), [r[key] for r in present], yerr=[r[f"{key}_sd"] for r in present], capsize=3,
                      color=[colors[r["config"]] for r in present])  # fmt: skip

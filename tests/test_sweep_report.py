@@ -235,6 +235,20 @@ def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
     assert float(high["expert_surpassing_rate"]) == 50.0 and float(high["mean_return"]) == 15.0
 
 
+
+def test_the_alpha_plot_needs_two_alphas_above_zero_in_one_env(tmp_path):
+    # Table II's mix: TD3-GAIL at alpha 0, fixed and adaptive at one alpha, PPO-GAIL with none: no alpha plot
+    runs = tmp_path / "runs"
+    for config, alpha in (("td3_gail", 0.0), ("fixed", 1e-3), ("adaptive", 1e-3), ("ppo_gail", None)):
+        write_fake_run(runs / config, "Hopper-v5", config, 1, alpha, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
+    write_fake_run(runs / "other_env", "Walker2d-v5", "alpha_1e-4", 1, 1e-4, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
+    assert "ablation.png" in result.stdout and "pe_vs_alpha.png" not in result.stdout
+    assert not (tmp_path / "out" / "pe_vs_alpha.png").exists()
+    write_fake_run(runs / "second_alpha", "Hopper-v5", "alpha_1e-2", 1, 1e-2, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
+    assert "pe_vs_alpha.png" in result.stdout and (tmp_path / "out" / "pe_vs_alpha.png").stat().st_size > 0
+
 def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reached(tmp_path):
     runs = tmp_path / "runs"
     periodic = {("fixed", 1): [(50, 2.0), (100, 6.0)], ("fixed", 2): [(50, 4.0), (100, 10.0), (150, 12.0)],
