@@ -416,6 +416,25 @@ def test_every_committed_report_regenerates_from_its_committed_runs(tmp_path):
     assert result.returncode == 0 and "all up to date" in result.stdout, result.stdout + result.stderr
 
 
+
+def test_the_ablations_fixed_and_adaptive_runs_are_table_iis_runs_copied():
+    """Table III's fixed and adaptive rows (and Fig. 3's default alpha) are the same commands as Table II's
+    Hopper runs, so those runs are copied in, not rerun: each copy must stay byte for byte Table II's."""
+    table2, copies = os.path.join(ROOT, "results", "table2"), []
+    for name in ("ablation", "alpha"):
+        for path in glob.glob(os.path.join(ROOT, "results", name, "**", "config.json"), recursive=True):
+            run = os.path.dirname(path)
+            with open(path) as file:
+                if json.load(file)["exp_name"] not in ("fixed", "adaptive"):
+                    continue
+            twin = os.path.join(table2, os.path.relpath(run, os.path.join(ROOT, "results", name)))
+            assert sorted(os.listdir(run)) == sorted(os.listdir(twin)), run
+            for file_name in os.listdir(run):
+                with open(os.path.join(run, file_name), "rb") as a, open(os.path.join(twin, file_name), "rb") as b:
+                    assert a.read() == b.read(), os.path.join(run, file_name)
+            copies.append(run)
+    assert len(copies) >= 6, copies  # Hopper fixed and adaptive, seeds 1-3, in results/ablation
+
 def markdown_tables(text):
     """Each run of consecutive lines that start with "|": a table, its header first."""
     tables, current = [], []
