@@ -3,7 +3,7 @@
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
 exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w_t) R^I + w_t R^E.
 Here a controller moves w_t: up when learning stalls far from the expert, down when it runs ahead of
-target or D can hardly tell the policy from the expert.
+target or the actor's actions already sit close to the expert's (the imitation gap Γ, §6).
 `diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
 
     python td3_sac_gail_adaptive.py --env-id Hopper-v5
