@@ -403,16 +403,17 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         save(figure, name)
 
     # P_E and the normalised return against alpha (Fig. 3), where an env's runs try more than one alpha > 0
-    by_alpha = {env_id: sorted(((r["alpha"], r) for r in rows if r["env_id"] == env_id and r["alpha"] is not None and r["alpha"] > 0),
-                               key=lambda point: point[0]) for env_id in envs}  # fmt: skip
-    if any(len({alpha for alpha, _ in points}) > 1 for points in by_alpha.values()):
+    by_alpha = {env_id: sorted((r for r in rows if r["env_id"] == env_id and r["alpha"] is not None and r["alpha"] > 0),
+                               key=lambda r: r["alpha"]) for env_id in envs}  # fmt: skip
+    if any(len({r["alpha"] for r in points}) > 1 for points in by_alpha.values()):
         figure, axes = two_rows("Against α, mean ± SD over seeds")
         for column, env_id in enumerate(envs):
-            alphas, points = [alpha for alpha, _ in by_alpha[env_id]], [r for _, r in by_alpha[env_id]]
+            points = by_alpha[env_id]
             for row_index, (key, label) in enumerate(measures):
                 axis = axes[row_index][column]
                 if points:
-                    axis.errorbar(alphas, [r[key] for r in points], yerr=[r[f"{key}_sd"] for r in points], marker="o", capsize=3)
+                    axis.errorbar([r["alpha"] for r in points], [r[key] for r in points], yerr=[r[f"{key}_sd"] for r in points],
+                                  marker="o", capsize=3)  # fmt: skip
                 axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
                 if row_index == 0:
                     axis.set_ylim(0, 100)

@@ -1,6 +1,7 @@
 """benchmarks/sweep.py and `evaluate.py report` on tiny runs."""
 
 import csv
+import filecmp
 import glob
 import json
 import os
@@ -235,7 +236,6 @@ def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
     assert float(high["expert_surpassing_rate"]) == 50.0 and float(high["mean_return"]) == 15.0
 
 
-
 def test_the_alpha_plot_needs_two_alphas_above_zero_in_one_env(tmp_path):
     # Table II's mix: TD3-GAIL at alpha 0, fixed and adaptive at one alpha, PPO-GAIL with none: no alpha plot
     runs = tmp_path / "runs"
@@ -248,6 +248,7 @@ def test_the_alpha_plot_needs_two_alphas_above_zero_in_one_env(tmp_path):
     write_fake_run(runs / "second_alpha", "Hopper-v5", "alpha_1e-2", 1, 1e-2, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
     result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
     assert "pe_vs_alpha.png" in result.stdout and (tmp_path / "out" / "pe_vs_alpha.png").stat().st_size > 0
+
 
 def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reached(tmp_path):
     runs = tmp_path / "runs"
@@ -416,7 +417,6 @@ def test_every_committed_report_regenerates_from_its_committed_runs(tmp_path):
     assert result.returncode == 0 and "all up to date" in result.stdout, result.stdout + result.stderr
 
 
-
 def test_the_ablations_fixed_and_adaptive_runs_are_table_iis_runs_copied():
     """Table III's fixed and adaptive rows (and Fig. 3's default alpha) are the same commands as Table II's
     Hopper runs, so those runs are copied in, not rerun: each copy must stay byte for byte Table II's."""
@@ -429,11 +429,11 @@ def test_the_ablations_fixed_and_adaptive_runs_are_table_iis_runs_copied():
                     continue
             twin = os.path.join(table2, os.path.relpath(run, os.path.join(ROOT, "results", name)))
             assert sorted(os.listdir(run)) == sorted(os.listdir(twin)), run
-            for file_name in os.listdir(run):
-                with open(os.path.join(run, file_name), "rb") as a, open(os.path.join(twin, file_name), "rb") as b:
-                    assert a.read() == b.read(), os.path.join(run, file_name)
+            _, differ, errors = filecmp.cmpfiles(run, twin, os.listdir(run), shallow=False)
+            assert not differ and not errors, (run, differ, errors)
             copies.append(run)
     assert len(copies) >= 6, copies  # Hopper fixed and adaptive, seeds 1-3, in results/ablation
+
 
 def markdown_tables(text):
     """Each run of consecutive lines that start with "|": a table, its header first."""
