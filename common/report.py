@@ -413,7 +413,13 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                 axis = axes[row_index][column]
                 if points:
                     axis.errorbar([r["alpha"] for r in points], [r[key] for r in points], yerr=[r[f"{key}_sd"] for r in points],
-                                  marker="o", capsize=3)  # fmt: skip
+                                  marker="o", capsize=3, label="learner")  # fmt: skip
+                    for r in points:  # the seeds behind each point, which may differ between points
+                        axis.annotate(f"n={r['n']}", (r["alpha"], r[key]), textcoords="offset points", xytext=(4, 4), fontsize=7)
+                yardstick = next((r[key] for r in rows if r["env_id"] == env_id and r["config"] == EXPERT_POLICY_ROW), None)
+                if yardstick is not None:
+                    axis.axhline(yardstick, color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
+                    axis.legend(fontsize=7)
                 axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
                 if row_index == 0:
                     axis.set_ylim(0, 100)
