@@ -337,15 +337,16 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         plt.close(figure)
         written.append(name)
 
-    def expert_policy(env_id, key):  # the expert policy's own test (summarize's row), under the same protocol
-        return next((r[key] for r in rows if r["env_id"] == env_id and r["config"] == EXPERT_POLICY_ROW), None)
+    def expert_policy_line(axis, env_id, key) -> bool:  # the expert policy's own test (summarize's row), if there is one
+        yardstick = next((r[key] for r in rows if r["env_id"] == env_id and r["config"] == EXPERT_POLICY_ROW), None)
+        if yardstick is not None:
+            axis.axhline(yardstick, color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
+        return yardstick is not None
 
     def expert_line(axis, env_id):
         expert = next(r["expert_mean_return"] for r in runs if r["env_id"] == env_id)
         axis.axhline(expert, color="black", linestyle="--", linewidth=1, label="expert mean (R̄_e)")
-        yardstick = expert_policy(env_id, "mean_return")
-        if yardstick is not None:
-            axis.axhline(yardstick, color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
+        expert_policy_line(axis, env_id, "mean_return")
         low, high = axis.get_ylim()  # autoscaling can put the expert line on the frame itself
         axis.set_ylim(low, max(high, expert + 0.05 * (high - low)))
 
@@ -419,9 +420,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                                   marker="o", capsize=3, label="learner")  # fmt: skip
                     for r in points:  # the seeds behind each point, which may differ between points
                         axis.annotate(f"n={r['n']}", (r["alpha"], r[key]), textcoords="offset points", xytext=(4, 4), fontsize=7)
-                yardstick = expert_policy(env_id, key)
-                if yardstick is not None:
-                    axis.axhline(yardstick, color="gray", linestyle=":", linewidth=1.2, label="expert policy (test)")
+                if expert_policy_line(axis, env_id, key):
                     axis.legend(fontsize=7)
                 axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
                 if row_index == 0:
