@@ -4,6 +4,7 @@ the progress line. None of it is the method; the scripts read as the method with
 
 from __future__ import annotations
 
+import collections
 import csv
 import math
 import os
@@ -334,11 +335,14 @@ class NaNGuard:
 
 class Progress:
     """Progress with a total: a tqdm bar (step / total, steps/s, time left) when the output is a terminal,
-    and otherwise, as in logs, a plain line every 10 s with the same facts."""
+    and otherwise, as in logs, a plain line every 10 s with the same facts. The log's time left is read off
+    the rate over the last `window` seconds, not since the start: the random steps before learning starts
+    run many times faster than the updates after them and would keep it optimistic long after."""
 
-    def __init__(self, total: int, step: int, label: str = ""):
-        self.total, self.label = total, label
-        self.last_time, self.last_step, self.start_time, self.start_step = time.time(), step, time.time(), step
+    def __init__(self, total: int, step: int, label: str = "", window: float = 300.0):
+        self.total, self.label, self.window = total, label, window
+        self.last_time, self.last_step = time.time(), step
+        self.recent = collections.deque([(self.last_time, step)])  # (time, step) of the lines in the window
         self.bar = None
         if sys.stdout.isatty():
             from tqdm import tqdm
@@ -356,9 +360,14 @@ class Progress:
             self.bar.set_postfix_str(text, refresh=True)
         else:
             sps = (step - self.last_step) / (now - self.last_time)
-            average = (step - self.start_step) / max(now - self.start_time, 1e-9)
-            left = (self.total - step) / average if average > 0 and self.total > 0 else math.nan
-            eta = "-" if not math.isfinite(left) else time.strftime("%H:%M:%S", time.gmtime(max(left, 0)))
+            self.recent.append((now, step))
+            while len(self.recent) > 2 and now - self.recent[1][0] >= self.window:
+                self.recent.popleft()  # keep one line at least `window` old, so the window spans it
+            since, from_step = self.recent[0]
+            rate = (step - from_step) / max(now - since, 1e-9)
+            left = (self.total - step) / rate if rate > 0 and self.total > 0 else math.nan
+            seconds = round(max(left, 0)) if math.isfinite(left) else None
+            eta = "-" if seconds is None else f"{seconds // 3600:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
             total = f"/{self.total}" if self.total > 0 else ""
             print(f"{self.label}step {step}{total} | {sps:.0f} steps/s | {text} | left {eta}", flush=True)
         self.last_time, self.last_step = now, step

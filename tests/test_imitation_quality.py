@@ -257,19 +257,33 @@ def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts,
     assert evaluate.expert_policy_report(str(tmp_path / "elsewhere.npz"), expert_mean) is None
 
 
-def test_the_progress_line_has_the_total_and_the_time_left():
-    """Output that is not a terminal (a log) gets plain lines: step / total, steps/s and the time left."""
-    from common.experiment import Progress
-
-    console = Progress(1000, 100, "[x] ")
-    console.last_time -= 10  # as if 10 s had passed since step 100
-    console.start_time -= 10
-    assert console.due() and console.bar is None
+def test_the_progress_line_has_the_total_and_the_time_left(monkeypatch):
+    """Output that is not a terminal (a log) gets plain lines: step / total, steps/s and the time left, read
+    off the recent rate: a fast start (random steps before learning starts) does not shorten it for long."""
     import contextlib
     import io
 
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        console(600, "3 episodes")
-    line = out.getvalue().strip()
-    assert line.startswith("[x] step 600/1000 | 50 steps/s | 3 episodes | left 00:00:0")
+    from common import experiment
+
+    clock = [1000.0]
+    monkeypatch.setattr(experiment.time, "time", lambda: clock[0])
+    console = experiment.Progress(300_000, 0, "[x] ", window=300.0)
+    assert console.bar is None and not console.due()
+
+    def line_at(seconds: float, step: int) -> str:
+        clock[0] += seconds
+        assert console.due()
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            console(step, "3 episodes")
+        return out.getvalue().strip()
+
+    # 10k random steps in 10 s: 1000 steps/s, 290k left at that rate
+    assert line_at(10, 10_000) == "[x] step 10000/300000 | 1000 steps/s | 3 episodes | left 00:04:50"
+    for k in range(1, 61):  # then 30 steps/s for 10 minutes
+        line = line_at(10, 10_000 + 300 * k)
+    # the window has left the fast start behind: 272k steps at 30 steps/s (the average since the start, 46,
+    # would give 1:38)
+    assert line == "[x] step 28000/300000 | 30 steps/s | 3 episodes | left 02:31:07", line
+    console.total = 5_000_000  # more than a day left is written in hours, not wrapped at 24
+    assert line_at(10, 28_300).endswith("| 30 steps/s | 3 episodes | left 46:02:03")
