@@ -11,6 +11,7 @@ import glob
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,6 +131,19 @@ def collect_runs(root: str) -> tuple[list[dict], list[str]]:
     return runs, skipped
 
 
+_NUMBER = re.compile(r"(\d+(?:\.\d+)?(?:e[-+]?\d+)?)")
+
+
+def config_order(name: str) -> tuple:
+    """A sort key that reads the numbers in a configuration's name as numbers, so that alpha_1e-4,
+    alpha_5e-4, alpha_5e-3 and alpha_1e-2 come in the order of their values, not of their spelling."""
+    return tuple((1, float(part), "") if index % 2 else (0, 0.0, part) for index, part in enumerate(_NUMBER.split(name)) if part)
+
+
+def _by_env_and_config(groups: dict) -> list:
+    return sorted(groups.items(), key=lambda item: (item[0][0], config_order(item[0][1])))
+
+
 TEST_METRICS = ("mean_return", "expert_surpassing_rate", "normalized_return", "reward_sd")
 
 
@@ -148,7 +162,7 @@ def summarize(runs: list[dict], window: int) -> list[dict]:
     for run in runs:
         groups.setdefault((run["env_id"], run["config"]), []).append(run)
     rows = []
-    for (env_id, name), group in sorted(groups.items()):
+    for (env_id, name), group in _by_env_and_config(groups):
         converged = [c for c in (evaluate.convergence_episode(r["returns"], window) for r in group) if c is not None]
         row = {"env_id": env_id, "config": name, "n": len(group), "seeds": sorted(r["seed"] for r in group),
                "alpha": group[0]["alpha"], "expert_mean_return": group[0]["expert_mean_return"]}  # fmt: skip
@@ -227,7 +241,7 @@ def write_time_to_expert(runs: list[dict], out: str, window: int) -> list[str]:
         groups.setdefault((run["env_id"], run["config"]), []).append(run)
     lines = ["| env | configuration | reached | env steps | wall time (s) |", "|---|---|---|---|---|"]
     csv_rows = [["env_id", "config", "n", "n_reached", "steps", "steps_sd", "wall_time_s", "wall_time_s_sd"]]
-    for (env_id, name), group in sorted(groups.items()):
+    for (env_id, name), group in _by_env_and_config(groups):
         found = [(r, evaluate.first_step_at(r["steps"], r["returns"], TIME_TO_EXPERT_LEVEL * r["expert_mean_return"], window)) for r in group]
         reached = [(r, step) for r, step in found if step is not None]
         steps = evaluate.mean_and_sd([step for _, step in reached]) if reached else (None, None)
@@ -258,7 +272,7 @@ def write_periodic_tests(runs: list[dict], out: str) -> list[str]:
     lines, csv_rows = [], [["env_id", "config", "n", "checkpoint", "global_step", "mean_return", "mean_return_sd", "percent_of_expert_mean"]]
     for env_id, configs in sorted(groups.items()):
         tables = {}  # configuration -> checkpoint -> [(test return, that run's R_e, the test's step)], one per seed
-        for name, group in sorted(configs.items()):
+        for name, group in sorted(configs.items(), key=lambda item: config_order(item[0])):
             at_step = [{checkpoint: (value, r["expert_mean_return"], step)
                         for checkpoint, step, value in zip(r["eval_checkpoints"], r["eval_steps"], r["eval_returns"])} for r in group]  # fmt: skip
             tables[name] = {step: [tests[step] for tests in at_step] for step in sorted(set.intersection(*(set(t) for t in at_step)))}

@@ -14,7 +14,7 @@ import torch
 from conftest import ROOT, assert_input_error, only_run, run_script
 
 import evaluate
-from common.report import collect_runs, write_periodic_tests
+from common.report import collect_runs, config_order, write_periodic_tests
 from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
 
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
@@ -447,22 +447,29 @@ def markdown_tables(text):
     return tables
 
 
+def test_report_rows_follow_the_numbers_in_configuration_names():
+    names = ["fixed", "alpha_1e-2", "alpha_5e-4", "ppo_gail_disc32", "alpha_1e-4", "alpha_5e-3", "ppo_gail_disc5", "adaptive"]
+    assert sorted(names, key=config_order) == ["adaptive", "alpha_1e-4", "alpha_5e-4", "alpha_5e-3", "alpha_1e-2", "fixed",
+                                               "ppo_gail_disc5", "ppo_gail_disc32"]  # fmt: skip
+
+
 def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them():
-    """A README table with a report's header (summary, time to expert, periodic tests) is rows of a
-    committed results/*/report/*.md with that header: none is typed in, none is stale."""
+    """A README table with a report's header (summary, time to expert, periodic tests) is rows of one
+    committed results/*/report/*.md table with that header, in its order: none is typed in, none is stale."""
     reports = {}
     for path in glob.glob(os.path.join(ROOT, "results", "*", "report", "*.md")):
         with open(path) as file:
             for table in markdown_tables(file.read()):
-                reports.setdefault(table[0], set()).update(table[2:])
+                reports.setdefault(table[0], []).append(table[2:])
     with open(os.path.join(ROOT, "README.md")) as file:
         readme = markdown_tables(file.read())
     checked = [table for table in readme if table[0].startswith(("| env | configuration |", "| env steps |"))]
     assert len(checked) >= 3
     for table in checked:
         assert table[0] in reports, table[0]
-        stale = [row for row in table[2:] if row not in reports[table[0]]]
+        stale = [row for row in table[2:] if not any(row in rows for rows in reports[table[0]])]
         assert not stale, stale
+        assert any([row for row in rows if row in table[2:]] == table[2:] for rows in reports[table[0]]), table
 
 
 def test_the_readme_shows_the_shipped_experts_table_as_expert_table_prints_it(tmp_path):
