@@ -211,21 +211,36 @@ def write_tables(rows: list[dict], out: str) -> list[str]:
                      f"{_pm(r['normalized_return'], r['normalized_return_sd'], 3)} | {_pm(r['reward_sd'], r['reward_sd_sd'])} | "
                      f"{convergence} | {_pm(r['train_time_s'], r['train_time_s_sd'], 0)} |")  # fmt: skip
     written += _write_markdown(out, "summary.md", "Test results, μ ± σ over seeds (Table III's columns)", lines)
-    # Table II: P_E per env and configuration
-    envs, configs = sorted({r["env_id"] for r in rows}), list(dict.fromkeys(r["config"] for r in rows))
+    # Table II: per env and configuration, P_E, and the test return beside its share of R_e
+    written += _write_pivot(rows, out, "table2_expert_surpassing", "Expert-surpassing rate P_E (%), μ ± σ over seeds (Table II)",
+                            lambda r: f"{_pm(r['expert_surpassing_rate'], r['expert_surpassing_rate_sd'])} (n={r['n']})",
+                            {"P_E": "expert_surpassing_rate", "P_E_sd": "expert_surpassing_rate_sd"})  # fmt: skip
+    written += _write_pivot(rows, out, "table2_test_return", "Mean test reward, μ ± σ over seeds, and the normalised return as % of R_e (Table II)",
+                            lambda r: f"{_pm(r['mean_return'], r['mean_return_sd'])} ({100 * r['normalized_return']:.1f} %, n={r['n']})",
+                            {"mean_return": "mean_return", "mean_return_sd": "mean_return_sd", "normalized_return": "normalized_return",
+                             "normalized_return_sd": "normalized_return_sd"})  # fmt: skip
+    return written + ["summary.csv"]
+
+
+def config_columns(rows: list[dict]) -> list[str]:
+    """Every configuration in rows, in config_order, the expert policy's row last."""
+    return sorted({r["config"] for r in rows}, key=lambda name: (name == EXPERT_POLICY_ROW, config_order(name)))
+
+
+def _write_pivot(rows: list[dict], out: str, name: str, title: str, cell_text, csv_keys: dict[str, str]) -> list[str]:
+    """name.md (a row per env, a column per configuration, cell_text(row) in each cell, "-" where an env
+    lacks that configuration) and name.csv (for each configuration, the csv_keys columns and n)."""
+    envs, configs = sorted({r["env_id"] for r in rows}), config_columns(rows)
     cell = {(r["env_id"], r["config"]): r for r in rows}
     lines = ["| env | " + " | ".join(configs) + " |", "|---|" + "---|" * len(configs)]
-    csv_rows = [["env_id", *[f"{c}_{k}" for c in configs for k in ("P_E", "P_E_sd", "n")]]]
+    csv_rows = [["env_id", *[f"{c}_{k}" for c in configs for k in (*csv_keys, "n")]]]
     for env_id in envs:
         found = [cell.get((env_id, c)) for c in configs]
-        lines.append(f"| {env_id} | " + " | ".join(
-            "-" if r is None else f"{_pm(r['expert_surpassing_rate'], r['expert_surpassing_rate_sd'])} (n={r['n']})" for r in found) + " |")  # fmt: skip
-        csv_rows.append([env_id, *[v for r in found for v in ((None, None, 0) if r is None else
-                                                                (r["expert_surpassing_rate"], r["expert_surpassing_rate_sd"], r["n"]))]])  # fmt: skip
-    with open(os.path.join(out, "table2_expert_surpassing.csv"), "w", newline="") as file:
+        lines.append(f"| {env_id} | " + " | ".join("-" if r is None else cell_text(r) for r in found) + " |")
+        csv_rows.append([env_id, *[v for r in found for v in ((*[None] * len(csv_keys), 0) if r is None else (*[r[k] for k in csv_keys.values()], r["n"]))]])
+    with open(os.path.join(out, f"{name}.csv"), "w", newline="") as file:
         csv.writer(file).writerows(csv_rows)
-    written += _write_markdown(out, "table2_expert_surpassing.md", "Expert-surpassing rate P_E (%), μ ± σ over seeds (Table II)", lines)
-    return written + ["summary.csv", "table2_expert_surpassing.csv"]
+    return _write_markdown(out, f"{name}.md", title, lines) + [f"{name}.csv"]
 
 
 TIME_TO_EXPERT_LEVEL = 0.9  # of R_e
@@ -329,7 +344,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
     steps_ticks = FuncFormatter(lambda x, _: "0" if x == 0 else f"{x / 1e6:g}M" if abs(x) >= 1e6 else f"{x / 1e3:g}k")  # 250k, not 250000
 
     envs = sorted({r["env_id"] for r in runs})
-    configs = list(dict.fromkeys(r["config"] for r in rows))
+    configs = config_columns(rows)
     colors = {name: plt.get_cmap("tab10")(i % 10) for i, name in enumerate(configs)}
     written = []
 

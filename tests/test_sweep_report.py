@@ -99,8 +99,8 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     folder, _, _ = sweep
     result = run_script(folder, "evaluate.py", "report", "--runs", "results", "--out", "report", "--window", 5)
     out = folder / "report"
-    for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv", "time_to_expert.md",
-                 "time_to_expert.csv", "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
+    for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv", "table2_test_return.md",
+                 "table2_test_return.csv", "time_to_expert.md", "time_to_expert.csv", "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     assert (out / "reward_curves.png").read_bytes()[:4] == b"\x89PNG"
     assert "0 run(s) skipped" in result.stdout
@@ -129,6 +129,12 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
             assert float(row["convergence_episode"]) == pytest.approx(np.mean(defined))
     table2 = (out / "table2_expert_surpassing.md").read_text()
     assert "| Hopper-v5 |" in table2 and "(n=2)" in table2
+    returns = (out / "table2_test_return.md").read_text().splitlines()
+    assert returns[2] == "| env | adaptive | fixed |"
+    for config in ("adaptive", "fixed"):
+        row = rows[config]
+        cell = f"{float(row['mean_return']):.1f} ± {float(row['mean_return_sd']):.1f} ({100 * float(row['normalized_return']):.1f} %, n=2)"
+        assert cell in returns[4], (cell, returns[4])
 
 
 def test_collect_writes_the_controller_trace_and_the_report_plots_the_gap(sweep, tmp_path):
@@ -454,7 +460,7 @@ def test_report_rows_follow_the_numbers_in_configuration_names():
 
 
 def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them():
-    """A README table with a report's header (summary, time to expert, periodic tests) is rows of one
+    """A README table with a report's header (summary, Table II, time to expert, periodic tests) is rows of one
     committed results/*/report/*.md table with that header, in its order: none is typed in, none is stale."""
     reports = {}
     for path in glob.glob(os.path.join(ROOT, "results", "*", "report", "*.md")):
@@ -463,7 +469,7 @@ def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them(
                 reports.setdefault(table[0], []).append(table[2:])
     with open(os.path.join(ROOT, "README.md")) as file:
         readme = markdown_tables(file.read())
-    checked = [table for table in readme if table[0].startswith(("| env | configuration |", "| env steps |"))]
+    checked = [table for table in readme if table[0].startswith(("| env |", "| env steps |"))]
     assert len(checked) >= 3
     for table in checked:
         assert table[0] in reports, table[0]
