@@ -396,9 +396,11 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
         axis.legend(fontsize=7)
     save(figure, "reward_curves.png")
 
-    # the periodic test return, w and the controller's imitation gap against env steps: mean +- SD over
-    # seeds, on the steps all seeds reached
-    for keys, name, title, ylabel in ((("eval_steps", "eval_returns"), "test_return.png", "Deterministic test return (--eval-every)", "test return"),
+    # the training return (smoothed as above), the periodic test return, w and the controller's imitation
+    # gap against env steps: mean +- SD over seeds, on the steps all seeds reached. Against env steps, runs
+    # whose episodes differ in length (a falling Hopper, PPO's rollouts) line up where the episode axis cannot.
+    for keys, name, title, ylabel in ((("steps", "returns"), "reward_curves_steps.png", f"Training return (trailing mean of {window} episodes)", "episodic return"),
+                                      (("eval_steps", "eval_returns"), "test_return.png", "Deterministic test return (--eval-every)", "test return"),
                                       (("steps", "weights"), "exploration_weight.png", "Exploration weight w", "w"),
                                       (("gap_steps", "gaps"), "imitation_gap.png", "The controller's imitation gap Γ", "Γ")):  # fmt: skip
         if not any(r[keys[0]] for r in runs):
@@ -411,7 +413,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                 axis.xaxis.set_major_formatter(steps_ticks)
                 continue
             for config in configs:
-                series = [(np.asarray(r[keys[0]], dtype=np.float64), np.asarray(r[keys[1]], dtype=np.float64))
+                series = [(np.asarray(r[keys[0]], dtype=np.float64), _smoothed(r[keys[1]], window) if keys[1] == "returns" else np.asarray(r[keys[1]], dtype=np.float64))
                           for r in runs if r["env_id"] == env_id and r["config"] == config and r[keys[0]]]  # fmt: skip
                 if not series:
                     continue
@@ -423,7 +425,7 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                 axis.plot(grid, curves.mean(0), color=colors[config], marker="o" if grid.size < 30 else None, markersize=3,
                           label=f"{config} (n={len(series)})")  # fmt: skip
                 axis.fill_between(grid, curves.mean(0) - curves.std(0), curves.mean(0) + curves.std(0), color=colors[config], alpha=0.2)
-            if keys[1] == "eval_returns":
+            if keys[1] in ("returns", "eval_returns"):
                 expert_line(axis, env_id)
             thresholds = sorted({r["gap_threshold"] for r in runs if r["env_id"] == env_id and r["gaps"] and r["gap_threshold"] is not None})
             if keys[1] == "gaps" and thresholds:  # below Γ* the gap controller lowers w whatever the progress

@@ -100,7 +100,7 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     result = run_script(folder, "evaluate.py", "report", "--runs", "results", "--out", "report", "--window", 5)
     out = folder / "report"
     for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv", "table2_test_return.md",
-                 "table2_test_return.csv", "time_to_expert.md", "time_to_expert.csv", "reward_curves.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
+                 "table2_test_return.csv", "time_to_expert.md", "time_to_expert.csv", "reward_curves.png", "reward_curves_steps.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
     assert (out / "reward_curves.png").read_bytes()[:4] == b"\x89PNG"
     assert "0 run(s) skipped" in result.stdout
