@@ -451,8 +451,12 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                                   marker="o", capsize=3, label="learner")  # fmt: skip
                     for r in points:  # the seeds behind each point, which may differ between points
                         axis.annotate(f"n={r['n']}", (r["alpha"], r[key]), textcoords="offset points", xytext=(4, 4), fontsize=7)
-                if expert_policy_line(axis, env_id, key):
-                    axis.legend(fontsize=7)
+                shown = expert_policy_line(axis, env_id, key)
+                if row_index == 1:  # R̄_e itself, on an axis from 0: autoscaled, a spread of 2 % fills the panel
+                    axis.axhline(1.0, color="black", linestyle="--", linewidth=1, label="expert mean (R̄_e)")
+                    axis.set_ylim(0, max(1.05, axis.get_ylim()[1]))
+                if shown or row_index == 1:
+                    axis.legend(fontsize=7, loc="lower right" if row_index == 1 else "best")
                 axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
                 if row_index == 0:
                     axis.set_ylim(0, 100)
