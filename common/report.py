@@ -452,14 +452,15 @@ def plot_report(runs: list[dict], rows: list[dict], out: str, window: int) -> li
                     for r in points:  # the seeds behind each point, which may differ between points
                         axis.annotate(f"n={r['n']}", (r["alpha"], r[key]), textcoords="offset points", xytext=(4, 4), fontsize=7)
                 shown = expert_policy_line(axis, env_id, key)
-                if row_index == 1:  # R̄_e itself, on an axis from 0: autoscaled, a spread of 2 % fills the panel
-                    axis.axhline(1.0, color="black", linestyle="--", linewidth=1, label="expert mean (R̄_e)")
-                    axis.set_ylim(0, max(1.05, axis.get_ylim()[1]))
-                if shown or row_index == 1:
-                    axis.legend(fontsize=7, loc="lower right" if row_index == 1 else "best")
-                axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
                 if row_index == 0:
                     axis.set_ylim(0, 100)
+                    if shown:
+                        axis.legend(fontsize=7)
+                else:  # R̄_e itself, on an axis from 0: autoscaled, a spread of 2 % fills the panel
+                    axis.axhline(1.0, color="black", linestyle="--", linewidth=1, label="expert mean (R̄_e)")
+                    axis.set_ylim(0, max(1.05, axis.get_ylim()[1]))
+                    axis.legend(fontsize=7, loc="lower right")
+                axis.set(title=env_id if row_index == 0 else "", xlabel="α", ylabel=label, xscale="log")
         save(figure, "pe_vs_alpha.png")
 
     # the ablation: P_E and the normalised return per configuration
