@@ -134,10 +134,17 @@ def collect_runs(root: str) -> tuple[list[dict], list[str]]:
 _NUMBER = re.compile(r"(\d+(?:\.\d+)?(?:e[-+]?\d+)?)")
 
 
+# The paper's configurations, in the order of its Table II (the baselines, then the method) with Table III's
+# two extra rows where that table has them: the report's columns and rows read in this order.
+PAPER_ORDER = ("ppo_gail", "td3_gail", "sac_gail", "plain", "fixed", "adaptive_unbounded", "adaptive")
+
+
 def config_order(name: str) -> tuple:
-    """A sort key that reads the numbers in a configuration's name as numbers, so that alpha_1e-4,
-    alpha_5e-4, alpha_5e-3 and alpha_1e-2 come in the order of their values, not of their spelling."""
-    return tuple((1, float(part), "") if index % 2 else (0, 0.0, part) for index, part in enumerate(_NUMBER.split(name)) if part)
+    """A sort key: the paper's configurations first, in PAPER_ORDER; then any other name, reading its numbers
+    as numbers, so that alpha_1e-4, alpha_5e-4, alpha_5e-3 and alpha_1e-2 come in the order of their values,
+    not of their spelling."""
+    rank = PAPER_ORDER.index(name) if name in PAPER_ORDER else len(PAPER_ORDER)
+    return (rank, *((1, float(part), "") if index % 2 else (0, 0.0, part) for index, part in enumerate(_NUMBER.split(name)) if part))
 
 
 def _by_env_and_config(groups: dict) -> list:

@@ -130,7 +130,7 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     table2 = (out / "table2_expert_surpassing.md").read_text()
     assert "| Hopper-v5 |" in table2 and "(n=2)" in table2
     returns = (out / "table2_test_return.md").read_text().splitlines()
-    assert returns[2] == "| env | adaptive | fixed |"
+    assert returns[2] == "| env | fixed | adaptive |"
     for config in ("adaptive", "fixed"):
         row = rows[config]
         cell = f"{float(row['mean_return']):.1f} ± {float(row['mean_return_sd']):.1f} ({100 * float(row['normalized_return']):.1f} %, n=2)"
@@ -274,8 +274,8 @@ def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reache
     assert float(rows["fixed", 100]["mean_return"]) == 8.0 and float(rows["fixed", 100]["mean_return_sd"]) == 2.0
     assert int(rows["fixed", 100]["n"]) == 2 and float(rows["fixed", 100]["percent_of_expert_mean"]) == 80.0  # R_e = 10
     text = (out / "periodic_tests.md").read_text()
-    assert "| env steps | adaptive (n=1) | fixed (n=2) |" in text
-    assert "| 100 | 9 ± 0 (90.0 %) | 8 ± 2 (80.0 %) |" in text and "| 150 | 11 ± 0 (110.0 %) | - |" in text
+    assert "| env steps | fixed (n=2) | adaptive (n=1) |" in text
+    assert "| 100 | 8 ± 2 (80.0 %) | 9 ± 0 (90.0 %) |" in text and "| 150 | - | 11 ± 0 (110.0 %) |" in text
     assert "Walker2d-v5" not in text  # no periodic tests, no table
     assert write_periodic_tests(collect_runs(str(runs / "no_periodic"))[0], str(tmp_path / "none")) == []
 
@@ -294,8 +294,8 @@ def test_a_test_made_past_its_checkpoint_shares_the_checkpoints_row(tmp_path):
     out.mkdir()
     write_periodic_tests(collect_runs(str(runs))[0], str(out))
     text = (out / "periodic_tests.md").read_text()
-    assert "| 50 | 2 ± 0 (20.0 %) | 3 ± 0 (30.0 %, at 51) |" in text
-    assert "| 100 | 6 ± 0 (60.0 %) | 7 ± 0 (70.0 %, at 102) |" in text and "| 150 | - | 9 ± 0 (90.0 %, at 153) |" in text
+    assert "| 50 | 3 ± 0 (30.0 %, at 51) | 2 ± 0 (20.0 %) |" in text  # ppo_gail's column first, in the paper's order
+    assert "| 100 | 7 ± 0 (70.0 %, at 102) | 6 ± 0 (60.0 %) |" in text and "| 150 | 9 ± 0 (90.0 %, at 153) | - |" in text
     with open(out / "periodic_tests.csv") as file:
         rows = {(row["config"], int(row["checkpoint"])): int(row["global_step"]) for row in csv.DictReader(file)}
     assert rows == {("fixed", 50): 50, ("fixed", 100): 100, ("ppo_gail", 50): 51, ("ppo_gail", 100): 102, ("ppo_gail", 150): 153}
@@ -453,10 +453,12 @@ def markdown_tables(text):
     return tables
 
 
-def test_report_rows_follow_the_numbers_in_configuration_names():
-    names = ["fixed", "alpha_1e-2", "alpha_5e-4", "ppo_gail_disc32", "alpha_1e-4", "alpha_5e-3", "ppo_gail_disc5", "adaptive"]
-    assert sorted(names, key=config_order) == ["adaptive", "alpha_1e-4", "alpha_5e-4", "alpha_5e-3", "alpha_1e-2", "fixed",
-                                               "ppo_gail_disc5", "ppo_gail_disc32"]  # fmt: skip
+def test_report_rows_follow_the_paper_then_the_numbers_in_configuration_names():
+    names = ["fixed", "alpha_1e-2", "alpha_5e-4", "ppo_gail_disc32", "alpha_1e-4", "sac_gail", "alpha_5e-3", "ppo_gail_disc5",
+             "adaptive", "adaptive_old_defaults", "td3_gail", "ppo_gail"]  # fmt: skip
+    assert sorted(names, key=config_order) == ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive", "adaptive_old_defaults",
+                                               "alpha_1e-4", "alpha_5e-4", "alpha_5e-3", "alpha_1e-2", "ppo_gail_disc5",
+                                               "ppo_gail_disc32"]  # fmt: skip
 
 
 def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them():
