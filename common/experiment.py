@@ -8,8 +8,10 @@ import collections
 import csv
 import math
 import os
+import json
 import random
 import signal
+import subprocess
 import sys
 import time
 from dataclasses import asdict, fields
@@ -130,9 +132,44 @@ def lock_run_dir(run_dir: str) -> None:
     _locks[key] = descriptor
 
 
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def code_version(root: str = REPO_ROOT) -> Optional[str]:
+    """The git commit that the code under root is at, with "+uncommitted" when a tracked .py file (or the
+    requirements) differs from it; None outside a git checkout or without git. config.json records it, so
+    that a result names the code that made it."""
+    try:
+        head = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=30)
+        if head.returncode != 0:
+            return None
+        changed = subprocess.run(["git", "-C", root, "diff", "--quiet", "HEAD", "--", "*.py", "requirements*.txt", "constraints.txt"],
+                                 capture_output=True, timeout=30)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("+uncommitted" if changed.returncode != 0 else "")
+
+
+def code_versions(config_path: Optional[str]) -> list:
+    """config.json's code_version list: a resumed run's earlier list (from config_path; None for a new run)
+    with this start's version appended when it differs from the last one, so that a run resumed on other
+    code keeps the record of every version that trained it. "unknown" where code_version finds none."""
+    versions = []
+    if config_path is not None:
+        try:
+            with open(config_path) as file:
+                versions = json.load(file).get("code_version", [])
+        except (OSError, ValueError, AttributeError):  # a config.json from before this record, or unreadable
+            versions = []
+        versions = [v for v in versions if isinstance(v, str)] if isinstance(versions, list) else []
+    current = code_version() or "unknown"
+    return versions if versions and versions[-1] == current else versions + [current]
+
+
 def open_run(args, checkpoint: Optional[dict]):
     """runs/<env_id>__<exp_name>__<seed>__<unix_time>/ for a new run, or the resumed run's folder, with
-    its config.json (rewritten: a resumed run's schedule may have changed) and a SummaryWriter that
+    its config.json (the flags, rewritten on resume since a resumed run's schedule may have changed, and
+    code_version: the git commit of each start, see code_versions) and a SummaryWriter that
     drops the events logged after the checkpoint. Returns (run_dir, run_name, writer)."""
     if getattr(args, "track", False):
         import_wandb()  # before the folder exists: a missing package leaves nothing behind
@@ -144,7 +181,8 @@ def open_run(args, checkpoint: Optional[dict]):
         run_dir = args.resume.rstrip("/")
         run_name = os.path.basename(run_dir)
     lock_run_dir(run_dir)
-    write_json_atomic(os.path.join(run_dir, "config.json"), asdict(args))
+    config_path = os.path.join(run_dir, "config.json")
+    write_json_atomic(config_path, {**asdict(args), "code_version": code_versions(config_path if checkpoint else None)})
     if getattr(args, "track", False):  # before the writer: W&B patches tensorboard to sync it
         start_tracking(args, run_name, run_dir)
     writer = SummaryWriter(run_dir, purge_step=checkpoint["global_step"] + 1 if checkpoint else None)

@@ -13,6 +13,7 @@ import torch
 from conftest import ROOT, assert_input_error, csv_rows, only_run, run_checks_only, run_script
 
 import td3_sac_gail_fixed as fixed
+from common import experiment
 
 GAIL_RUN = ("--env-id", "Hopper-v5", "--total-timesteps", 900, "--learning-starts", 100, "--batch-size", 64,
             "--eval-episodes", 0, "--torch-threads", 1, "--seed", 3)  # fmt: skip
@@ -131,11 +132,35 @@ def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(fi
     assert_input_error(result, "--alpha, --batch-size", "keeps its own settings")
     copy = tmp_path / "longer"
     shutil.copytree(run_dir, copy)
+    config = json.loads((copy / "config.json").read_text())
+    assert config["code_version"] == [experiment.code_version() or "unknown"]
+    (copy / "config.json").write_text(json.dumps({**config, "code_version": ["0" * 40]}))  # as if trained on other code
     run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 500, "--batch-size", 64)  # 64: as stored
     rows = csv_rows(copy / "episodes.csv")
     assert rows[0][0] == "episode" and [int(row[0]) for row in rows[1:]] == list(range(1, len(rows)))
     assert torch.load(copy / "checkpoint.pt", weights_only=False)["global_step"] == 500
-    assert json.loads((copy / "config.json").read_text())["total_timesteps"] == 500
+    config = json.loads((copy / "config.json").read_text())
+    assert config["total_timesteps"] == 500 and config["code_version"] == ["0" * 40, experiment.code_version() or "unknown"]
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+def test_code_version_names_the_commit_and_marks_uncommitted_code(tmp_path):
+    assert experiment.code_version(str(tmp_path)) is None  # not a git checkout
+
+    def git(*command):
+        return subprocess.run(["git", "-C", tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", *command],
+                              check=True, capture_output=True, text=True).stdout.strip()  # fmt: skip
+    git("init", "-q")
+    (tmp_path / "train.py").write_text("x = 1\n")
+    (tmp_path / "README.md").write_text("notes\n")
+    git("add", ".")
+    git("commit", "-qm", "first")
+    commit = git("rev-parse", "HEAD")
+    assert experiment.code_version(str(tmp_path)) == commit
+    (tmp_path / "README.md").write_text("more notes\n")  # not code
+    assert experiment.code_version(str(tmp_path)) == commit
+    (tmp_path / "train.py").write_text("x = 2\n")
+    assert experiment.code_version(str(tmp_path)) == commit + "+uncommitted"
 
 
 @pytest.mark.parametrize("damage", ["missing", "empty", "short"])
