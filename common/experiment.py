@@ -153,15 +153,16 @@ def code_version(root: str = REPO_ROOT) -> Optional[str]:
 def code_versions(config_path: Optional[str]) -> list:
     """config.json's code_version list: a resumed run's earlier list (from config_path; None for a new run)
     with this start's version appended when it differs from the last one, so that a run resumed on other
-    code keeps the record of every version that trained it. "unknown" where code_version finds none."""
+    code keeps the record of every version that trained it. "unknown" where code_version finds none, and
+    first in the list of a run whose config.json has no record (one started before it, or unreadable)."""
     versions = []
     if config_path is not None:
         try:
             with open(config_path) as file:
-                versions = json.load(file).get("code_version", [])
-        except (OSError, ValueError, AttributeError):  # a config.json from before this record, or unreadable
-            versions = []
-        versions = [v for v in versions if isinstance(v, str)] if isinstance(versions, list) else []
+                versions = json.load(file).get("code_version", ["unknown"])
+        except (OSError, ValueError, AttributeError):
+            versions = ["unknown"]
+        versions = [v for v in versions if isinstance(v, str)] if isinstance(versions, list) else ["unknown"]
     current = code_version() or "unknown"
     return versions if versions and versions[-1] == current else versions + [current]
 

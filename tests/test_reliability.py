@@ -141,6 +141,10 @@ def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(fi
     assert torch.load(copy / "checkpoint.pt", weights_only=False)["global_step"] == 500
     config = json.loads((copy / "config.json").read_text())
     assert config["total_timesteps"] == 500 and config["code_version"] == ["0" * 40, experiment.code_version() or "unknown"]
+    del config["code_version"]  # a run started before config.json had the record: what started it is unknown
+    (copy / "config.json").write_text(json.dumps(config))
+    run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 600, "--batch-size", 64)
+    assert json.loads((copy / "config.json").read_text())["code_version"] == ["unknown", experiment.code_version() or "unknown"]
 
 
 @pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
