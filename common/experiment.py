@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import collections
 import csv
+import json
 import math
 import os
-import json
 import random
 import signal
 import subprocess

@@ -132,19 +132,19 @@ def test_resume_refuses_changed_learning_settings_and_takes_a_longer_schedule(fi
     assert_input_error(result, "--alpha, --batch-size", "keeps its own settings")
     copy = tmp_path / "longer"
     shutil.copytree(run_dir, copy)
-    config = json.loads((copy / "config.json").read_text())
-    assert config["code_version"] == [experiment.code_version() or "unknown"]
+    config, current = json.loads((copy / "config.json").read_text()), experiment.code_version() or "unknown"
+    assert config["code_version"] == [current]
     (copy / "config.json").write_text(json.dumps({**config, "code_version": ["0" * 40]}))  # as if trained on other code
     run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 500, "--batch-size", 64)  # 64: as stored
     rows = csv_rows(copy / "episodes.csv")
     assert rows[0][0] == "episode" and [int(row[0]) for row in rows[1:]] == list(range(1, len(rows)))
     assert torch.load(copy / "checkpoint.pt", weights_only=False)["global_step"] == 500
     config = json.loads((copy / "config.json").read_text())
-    assert config["total_timesteps"] == 500 and config["code_version"] == ["0" * 40, experiment.code_version() or "unknown"]
+    assert config["total_timesteps"] == 500 and config["code_version"] == ["0" * 40, current]
     del config["code_version"]  # a run started before config.json had the record: what started it is unknown
     (copy / "config.json").write_text(json.dumps(config))
     run_script(folder, "td3_sac_gail_fixed.py", "--resume", copy, "--total-timesteps", 600, "--batch-size", 64)
-    assert json.loads((copy / "config.json").read_text())["code_version"] == ["unknown", experiment.code_version() or "unknown"]
+    assert json.loads((copy / "config.json").read_text())["code_version"] == ["unknown", current]
 
 
 @pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
