@@ -325,6 +325,13 @@ def _training_facts(eval_path: str) -> dict:
     return {key: previous[key] for key in ("run_name", "convergence_episode", "train_time_s") if key in previous}
 
 
+CHECKPOINT_HELP = (
+    "Test a checkpoint under the shared protocol: P_E, the normalised return, the mean test return and the reward SD, "
+    "written to eval.json. To aggregate a folder of runs into tables and plots instead: "
+    "python evaluate.py report --runs <folder> --out <folder>/report (see python evaluate.py report --help)."
+)
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     import tyro
 
@@ -339,7 +346,7 @@ def main(argv: Optional[list[str]] = None) -> None:
                 print(f"skipped: {line}")
             print(f"wrote {len(written)} files to {report_args.out}: {', '.join(written)}; {len(skipped)} run(s) skipped")
         else:
-            report = evaluate_checkpoint(tyro.cli(Args, args=argv))
+            report = evaluate_checkpoint(tyro.cli(Args, args=argv, description=CHECKPOINT_HELP))
             print(f"{format_report(report)} -> {report['eval_path']}")
             print(format_endings(report))
     except InputError as error:

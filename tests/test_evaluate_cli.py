@@ -287,3 +287,13 @@ def test_the_recheck_of_a_shipped_actor_never_writes_over_the_tracked_yardstick(
     run_script(tmp_path, "evaluate.py", "--checkpoint", os.path.join(shipped, "model.pt"),
                "--experts", os.path.join(ROOT, "experts", "LunarLanderContinuous-v3.json"), "--episodes", 2, "--out", tmp_path / "named")  # fmt: skip
     assert json.loads((tmp_path / "named" / "eval.json").read_text())["returns"] == report["returns"]
+
+
+def test_help_names_the_report_subcommand(capsys):
+    import evaluate
+
+    with pytest.raises(SystemExit) as stop:
+        evaluate.main(["--help"])
+    assert stop.value.code == 0
+    out = capsys.readouterr().out
+    assert "--checkpoint" in out and "evaluate.py report --runs" in out
