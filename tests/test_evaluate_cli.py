@@ -215,7 +215,8 @@ def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_pa
     experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
     run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1)
     report = json.loads((run / "eval.json").read_text())
-    assert report["run_name"] == "r" and report["convergence_episode"] == 42 and report["mean_return"] != -1.0
+    assert report["run_name"] == "r" and report["convergence_episode"] == 42
+    assert len(report["returns"]) == 1 and report["mean_return"] == pytest.approx(report["returns"][0])
     (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
     result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", run / "checkpoint.pt", "--experts", experts)
     assert_input_error(result, "checkpoint.pt", "evaluate its model.pt")

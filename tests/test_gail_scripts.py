@@ -76,8 +76,8 @@ def test_a_short_run_writes_every_output(tiny_experts, script, env_id):
     steps = [int(r["global_step"]) for r in rows]
     assert steps == sorted(steps) and all(math.isfinite(float(r["return"])) for r in rows)
     assert all((0.0 <= float(r["exploration_weight"]) <= 0.5) for r in rows)
-    if len(rows) > 1:  # env returns in the csv match the tensorboard scalar
-        np.testing.assert_allclose([float(r["return"]) for r in rows], logged["charts/episodic_return"], rtol=1e-5)
+    # env returns in the csv match the tensorboard scalar
+    np.testing.assert_allclose([float(r["return"]) for r in rows], logged["charts/episodic_return"], rtol=1e-5)
 
     model = torch.load(run_dir / "model.pt", weights_only=False)
     assert {"actor", "qf", "discriminator", "disc_input_mean", "disc_input_std", "args"} <= set(model)
@@ -89,7 +89,8 @@ def test_a_short_run_writes_every_output(tiny_experts, script, env_id):
     assert report["expert_mean_return"] == pytest.approx(meta["expert_mean_return"])
     assert 0 <= report["expert_surpassing_rate"] <= 100 and report["reward_sd"] >= 0
     assert report["mean_return"] == pytest.approx(np.mean(report["returns"]))
-    assert 0 < report["train_time_s"] < 300  # the training wall time, for the report's time to expert
+    # the training wall time in seconds, for the report's time to expert (generous: CI shares its cores)
+    assert 0 < report["train_time_s"] < 3600
     assert "P_E" in result.stdout
 
 

@@ -16,6 +16,7 @@ SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.json")))
 
 
 def test_every_shipped_json_has_its_data():
+    assert SHIPPED, "no experts/*.json found"
     for path in SHIPPED:
         assert os.path.exists(path[: -len(".json")] + ".npz"), path
 
@@ -44,3 +45,4 @@ def test_shipped_dataset_matches_its_json_and_env(json_path):
     assert checkpoint["args"]["env_id"] == meta["env_id"] and checkpoint["args"]["seed"] == meta["best_seed"]
     action = deterministic_policy(checkpoint["actor"])(data["observations"][:5])
     assert action.shape == (5, act_dim)
+    assert np.all(action >= env.action_space.low - 1e-6) and np.all(action <= env.action_space.high + 1e-6)

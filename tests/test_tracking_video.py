@@ -1,6 +1,7 @@
 """CleanRL's first flags: --track (Weights & Biases, tested offline) and --capture-video (headless), with
 one-line errors when their optional packages or a renderer are missing."""
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -50,7 +51,7 @@ def test_missing_optional_packages_and_renderers_get_one_line(tmp_path):
     assert_input_error(result, "--track", "wandb package", "requirements-extras.txt")
     result = run(tmp_path, "-c", BLOCK, "moviepy", script, "--env-id", "Hopper-v5", "--capture-video", check=False)
     assert_input_error(result, "--capture-video", "moviepy package")
-    if pytest.importorskip("moviepy"):
+    if importlib.util.find_spec("moviepy") is not None:
         result = run(tmp_path, script, "--env-id", "Hopper-v5", "--capture-video", check=False, MUJOCO_GL="osmesa")
         assert_input_error(result, "--capture-video: no working renderer for Hopper-v5", "MUJOCO_GL=osmesa")
     assert not (tmp_path / "runs").exists()
