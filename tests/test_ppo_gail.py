@@ -147,7 +147,12 @@ def test_reward_scaling_restarts_the_discounted_return_after_a_done():
     dones = np.array([[False, True], [False, False], [False, False]])
     scaled = ppo_gail.scale_rewards(rewards, dones, discounted, rms, 0.5)
     assert discounted.tolist() == [1.75, 3.0]  # env 1 restarted after its done: 2, then 2 + 0.5 * 2
-    assert np.all(np.abs(scaled) <= 10) and np.all(np.sign(scaled) == 1)
+    # by hand: each step divides by the SD of every discounted return seen so far, this step's included
+    # (the running statistics' prior, a count of 1e-4, moves it by about 1e-4)
+    seen = []
+    for step, returns in enumerate([[1.0, 2.0], [1.5, 2.0], [1.75, 3.0]]):
+        seen += returns
+        np.testing.assert_allclose(scaled[step], rewards[step] / np.std(seen), rtol=1e-3)
 
 
 def test_running_normalisation_centres_the_reward():
