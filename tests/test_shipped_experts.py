@@ -15,6 +15,10 @@ from evaluate import deterministic_policy, load_experts
 SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.json")))
 
 
+def within_bounds(actions, space) -> bool:
+    return bool(np.all(actions >= space.low - 1e-6) and np.all(actions <= space.high + 1e-6))
+
+
 def test_every_shipped_json_has_its_data():
     assert SHIPPED, "no experts/*.json found"
     for path in SHIPPED:
@@ -34,7 +38,7 @@ def test_shipped_dataset_matches_its_json_and_env(json_path):
     assert data["episode_returns"].tolist() == pytest.approx(meta["selected_returns"])
     assert meta["expert_mean_return"] == pytest.approx(data["episode_returns"].mean())
     assert meta["expert_return_sd"] == pytest.approx(data["episode_returns"].std())
-    assert np.all(data["actions"] >= env.action_space.low - 1e-6) and np.all(data["actions"] <= env.action_space.high + 1e-6)
+    assert within_bounds(data["actions"], env.action_space)
     # every selected episode is one of its seed's recorded rollouts
     rollouts = {s["seed"]: s["rollout_returns"] for s in meta["per_seed"]}
     for chosen in meta["selected"]:
@@ -45,4 +49,4 @@ def test_shipped_dataset_matches_its_json_and_env(json_path):
     assert checkpoint["args"]["env_id"] == meta["env_id"] and checkpoint["args"]["seed"] == meta["best_seed"]
     action = deterministic_policy(checkpoint["actor"])(data["observations"][:5])
     assert action.shape == (5, act_dim)
-    assert np.all(action >= env.action_space.low - 1e-6) and np.all(action <= env.action_space.high + 1e-6)
+    assert within_bounds(action, env.action_space)
