@@ -258,15 +258,15 @@ def update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_
     return loss, logits
 
 
-def scale_rewards(rewards, dones, discounted, return_rms: RunningMeanStd, gamma: float):
-    """CleanRL's NormalizeReward on R^I, step by step through the rollout: r / SD(discounted return),
-    clipped to +-10. `discounted` (one per env) carries over between rollouts and restarts after a done."""
+def scale_rewards(rewards, terminations, discounted, return_rms: RunningMeanStd, gamma: float):
+    """Gymnasium's NormalizeReward on R^I, step by step through the rollout, clipped to +-10 as in CleanRL:
+    G <- gamma (1 - terminated) G + r, then r / SD(G). `discounted` (G, one per env) carries over between
+    rollouts and episodes; as in Gymnasium, only a termination restarts it, not a time limit."""
     scaled = np.empty_like(rewards)
     for t in range(rewards.shape[0]):
-        discounted[:] = discounted * gamma + rewards[t]
+        discounted[:] = discounted * gamma * (1.0 - terminations[t]) + rewards[t]
         return_rms.update(discounted[:, None])
         scaled[t] = np.clip(rewards[t] / return_rms.std()[0], -10.0, 10.0)
-        discounted[dones[t]] = 0.0
     return scaled
 
 
@@ -441,7 +441,7 @@ def main(args: Args) -> None:
             next_value = critic(torch.as_tensor(obs_rms.normalize(next_obs), device=device)).squeeze(-1)
         rewards = rewards_imitation.cpu().numpy()
         if args.normalize_reward == "return":
-            rewards = scale_rewards(rewards, dones, state["discounted"], reward_rms, gamma)
+            rewards = scale_rewards(rewards, terminations, state["discounted"], reward_rms, gamma)
         elif args.normalize_reward == "running":
             rewards = center_rewards(rewards, reward_rms)
         next_values = torch.cat([values[1:], next_value[None]])
@@ -534,17 +534,17 @@ def main(args: Args) -> None:
 
 
 def start_episodes(envs, mask, state, args, obs=None, reseed=None):
-    """Reset the envs in `mask` under the reseed protocol: env i's first episode from seed + i, then the
-    env whose finished episode was a reseed_every-th one (counted over all envs; `reseed`) from the next
-    seed of the reseed stream. Each start (its seed, or the env's generator state before a seedless reset)
+    """Reset the envs in `mask` under the reseed protocol: env 0's first episode from the run's seed, the
+    other envs' first episodes and then the env whose finished episode was a reseed_every-th one (counted
+    over all envs; `reseed`) from the next seeds of the reseed stream, which no other run shares. Each start (its seed, or the env's generator state before a seedless reset)
     and the actions after it are kept, so that a resumed run replays the episodes in flight to the same state."""
     seeds = []
     for i in range(envs.num_envs):
         seed = None
         if mask[i]:
-            if state["starts"][i] is None:
-                seed = args.seed + i
-            elif reseed is not None and reseed[i]:
+            if state["starts"][i] is None and i == 0:
+                seed = args.seed
+            elif state["starts"][i] is None or reseed is not None and reseed[i]:
                 state["reseeds"] += 1
                 seed = derived_seeds(args.seed, "reseed", state["reseeds"])[-1]
             rng = None if seed is not None else envs.envs[i].unwrapped.np_random.bit_generator.state

@@ -140,19 +140,54 @@ def test_gae_by_hand():
     assert advantages[1].item() == pytest.approx(0.5)  # terminated: no bootstrap
 
 
-def test_reward_scaling_restarts_the_discounted_return_after_a_done():
-    rms = ppo_gail.RunningMeanStd((1,))
-    discounted = np.zeros(2)
-    rewards = np.array([[1.0, 2.0], [1.0, 2.0], [1.0, 2.0]])
-    dones = np.array([[False, True], [False, False], [False, False]])
-    scaled = ppo_gail.scale_rewards(rewards, dones, discounted, rms, 0.5)
-    assert discounted.tolist() == [1.75, 3.0]  # env 1 restarted after its done: 2, then 2 + 0.5 * 2
-    # by hand: each step divides by the SD of every discounted return seen so far, this step's included
-    # (the running statistics' prior, a count of 1e-4, moves it by about 1e-4)
-    seen = []
-    for step, returns in enumerate([[1.0, 2.0], [1.5, 2.0], [1.75, 3.0]]):
-        seen += returns
-        np.testing.assert_allclose(scaled[step], rewards[step] / np.std(seen), rtol=1e-3)
+def test_reward_scaling_matches_gymnasiums_normalize_reward_through_terminations_and_truncations():
+    """The same rewards through Gymnasium's NormalizeReward (clipped to +-10 as in CleanRL) and through
+    scale_rewards: a truncation must not restart the discounted return, a termination must."""
+    import gymnasium as gym
+
+    rewards = np.array([1.0, 2.0, -1.0, 3.0, 0.5, 4.0, 2.0, -2.0])
+    terminated = np.array([0, 0, 1, 0, 0, 0, 1, 0], dtype=bool)
+    truncated = np.array([0, 0, 0, 0, 1, 0, 0, 0], dtype=bool)
+
+    class Scripted(gym.Env):
+        observation_space, action_space = gym.spaces.Box(-1, 1, (1,)), gym.spaces.Box(-1, 1, (1,))
+        t = 0
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(1, dtype=np.float32), {}
+
+        def step(self, action):
+            t, self.t = self.t, self.t + 1
+            return np.zeros(1, dtype=np.float32), float(rewards[t]), bool(terminated[t]), bool(truncated[t]), {}
+
+    env = gym.wrappers.NormalizeReward(Scripted(), gamma=0.9)
+    expected = []
+    for t in range(len(rewards)):
+        expected.append(np.clip(env.step(np.zeros(1))[1], -10, 10))
+        if terminated[t] or truncated[t]:
+            env.reset()
+    scaled = ppo_gail.scale_rewards(rewards[:, None], terminated[:, None], np.zeros(1), ppo_gail.RunningMeanStd((1,)), 0.9)
+    np.testing.assert_allclose(scaled[:, 0], expected, rtol=1e-3)  # the running statistics' prior count, 1e-4, against 0
+
+
+def test_first_seeds_of_several_envs_come_from_the_reseed_stream():
+    """Env 0 starts from the run's seed, the others from the reseed stream: seeds 1 and 2 share no start."""
+    class FakeEnvs:
+        num_envs = 3
+        envs = [type("E", (), {"unwrapped": type("U", (), {"np_random": np.random.default_rng(0)})()})() for _ in range(3)]
+
+        def reset(self, seed, options):
+            self.seeds = seed
+            return np.zeros((3, 1)), {}
+
+    starts = {}
+    for seed in (1, 2):
+        envs = FakeEnvs()
+        state = {"starts": [None] * 3, "actions": [[], [], []], "episode_returns": [0.0] * 3, "episode_lengths": [0] * 3, "reseeds": 0}
+        ppo_gail.start_episodes(envs, np.array([True, True, True]), state, ppo_gail.Args(seed=seed))
+        assert envs.seeds == [seed, *ppo_gail.derived_seeds(seed, "reseed", 2)] and state["reseeds"] == 2
+        starts[seed] = set(envs.seeds)
+    assert not starts[1] & starts[2]
 
 
 def test_running_normalisation_centres_the_reward():
