@@ -106,11 +106,11 @@ class Args:
     gp_frequency: int = 1
     """lazy GP: the penalty joins every this many discriminator updates, weighted gp_frequency * lambda_gp"""
     reward_type: Optional[Literal["gail", "airl"]] = None
-    """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: airl on LunarLander, gail elsewhere"""
+    """R^I: gail = -log(1 - D), airl = log D - log(1 - D); default: from the experts (defaults_from_experts)"""
     exploration_scale: Literal["imitation", "unit"] = "imitation"
     """R^E's scale: imitation = z(h) SD_batch(R^I), so that w is exploration's share of the spread; unit = z(h)"""
     absorbing_states: Optional[bool] = None
-    """DAC's absorbing state after each termination, in the replay buffer, the expert data and D; default: off on LunarLander, on elsewhere"""
+    """DAC's absorbing state after each termination, in the replay buffer, the expert data and D; default: from the experts"""
     reseed_every: int = 10
     """reset the environment with a new seed every this many episodes (paper section III-A)"""
     exploration_weight: float = 0.1
@@ -280,6 +280,16 @@ class ReplayBuffer:
 # Rewards (§3, steps 3-5)
 
 
+def defaults_from_experts(terminations, num_episodes: int) -> tuple[str, bool]:
+    """[choice] §4, one rule for every task: R^I's form and the absorbing state, from how the expert's episodes end.
+    Where most end in a termination (a goal reached), a positive R^I = -log(1 - D) would pay for putting off
+    the end, and one s_abs after a success and after a failure alike would reward both: airl's signed
+    log D - log(1 - D), no absorbing state. Where they run to the time limit, a termination is a failure:
+    gail's -log(1 - D), with DAC's absorbing state to price it."""
+    goal_reaching = float(np.sum(terminations)) > 0.5 * num_episodes
+    return ("airl", False) if goal_reaching else ("gail", True)
+
+
 def imitation_reward(logits, reward_type: str):
     """R^I from D's logit: gail = -log(1 - D) = softplus(logit); airl = log D - log(1 - D) = logit."""
     return F.softplus(logits) if reward_type == "gail" else logits
@@ -348,16 +358,15 @@ def actor_samples(actor, obs, next_obs, with_gradient: bool):
 
 def main(args: Args) -> None:
     args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
-    if args.reward_type is None:  # [choice] measured: the survival bonus -log(1 - D) makes LunarLander hover
-        args.reward_type = "airl" if args.env_id.startswith("LunarLander") else "gail"
-    if args.absorbing_states is None:  # [choice] measured: on LunarLander they tested worse (the factor study)
-        args.absorbing_states = not args.env_id.startswith("LunarLander")
     args.expert_path = args.expert_path or default_expert_path(args.env_id)
     check_args(args)
     video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # s without the indicator
+    reward_type, absorbing_states = defaults_from_experts(expert["terminations"], len(expert["episode_returns"]))
+    args.reward_type = args.reward_type or reward_type
+    args.absorbing_states = absorbing_states if args.absorbing_states is None else args.absorbing_states
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
     video_folder = video_folder and os.path.join(run_dir, "videos")
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")

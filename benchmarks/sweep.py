@@ -35,14 +35,16 @@ CONFIGS = {
     "plain": (FIXED, "--exploration-weight 0"),
     "fixed": (FIXED, ""),
     "adaptive": (ADAPTIVE, ""),
+    "adaptive_paper": (ADAPTIVE, "--controller paper"),
     "adaptive_unbounded": (ADAPTIVE, "--max-weight-change inf"),
     "td3_gail": (FIXED, "--alpha 0 --exploration-weight 0"),
-    "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1"),
+    "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1 --exploration-weight 0"),
     "ppo_gail": (PPO, ""),
     **{f"alpha_{alpha}": (FIXED, f"--alpha {alpha}") for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")},
 }
 PRESETS = {
-    "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive"],  # Table II: P_E of the five methods
+    # Table II: P_E of the paper's five methods (adaptive_paper is its rule; adaptive, this project's gap rule)
+    "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive_paper", "adaptive"],
     "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
     "ablation": ["plain", "fixed", "adaptive_unbounded", "adaptive"],  # Table III, with plain TD3-SAC-GAIL (w = 0) added
 }

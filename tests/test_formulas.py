@@ -10,6 +10,7 @@ import torch.nn.functional as F
 from torch.distributions import AffineTransform, Normal, TanhTransform, TransformedDistribution
 
 import td3_sac_gail_adaptive as adaptive
+import td3_sac_gail_fixed as fixed
 from td3_sac_gail_fixed import Actor, Discriminator, TwinCritic, exploration_reward, gradient_penalty_of, imitation_reward
 
 
@@ -150,3 +151,12 @@ def test_the_controller_scores_with_the_current_weight():
     recent, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, 3, "airl", False)
     assert recent.tolist() == pytest.approx([0.75 * i for i in (3, 4, 5)])  # (1 - w) R^I + w R^E, R^E = 0 here
     assert not math.isnan(float(recent.sum()))
+
+
+@pytest.mark.parametrize("module", [adaptive, fixed])
+def test_task_defaults_come_from_how_the_expert_episodes_end(module):
+    """Most episodes terminated (a lander's landings): airl without absorbing states; most run to the time limit
+    (a hopper's 1000 steps): gail with them. The same rule for every env: no env id goes in."""
+    assert module.defaults_from_experts(np.array([0, 0, 1, 0, 0, 1, 0, 1], dtype=bool), 3) == ("airl", False)
+    assert module.defaults_from_experts(np.zeros(3000, dtype=bool), 3) == ("gail", True)
+    assert module.defaults_from_experts(np.array([1, 0, 0, 0], dtype=bool), 3) == ("gail", True)  # 1 of 3 episodes

@@ -48,8 +48,9 @@ def test_a_short_run_writes_every_output(tiny_experts, script, env_id):
     config = json.loads((run_dir / "config.json").read_text())
     total, learning_starts = BUDGET.get(env_id, (400, 100))
     assert config["env_id"] == env_id and config["total_timesteps"] == total
-    assert config["reward_type"] == ("airl" if env_id.startswith("LunarLander") else "gail")
-    assert config["absorbing_states"] is (not env_id.startswith("LunarLander"))
+    experts = np.load(folder / "experts" / f"{env_id}.npz")
+    goal_reaching = experts["terminations"].sum() > 0.5 * len(experts["episode_returns"])  # the rule reads the data, not the name
+    assert (config["reward_type"], config["absorbing_states"]) == (("airl", False) if goal_reaching else ("gail", True))
 
     logged = scalars(run_dir)
     expected = COMMON_SCALARS | ({"adapt/progress", "adapt/signal", "adapt/exploration_weight"} if adaptive else set())
