@@ -393,10 +393,13 @@ def next_exploration_weight(weight: float, progress: float, *, target_progress: 
 
 @torch.no_grad()
 def score_windows(rb, disc, actor, weight: float, window: int, reward_type: str, on_imitation_scale: bool):
-    """R^A of the newest K transitions and of the K before, both scored now with the current D, actor
+    """R^A of the newest K env steps and of the K before, both scored now with the current D, actor
     and w_t [choice], so that their difference measures the policy's change, not D's drift or w's own
-    effect. h is standardised over the 2K pooled, so both windows share one scale."""
-    idx = torch.arange(rb.pos - 2 * window, rb.pos) % rb.capacity  # oldest first
+    effect. h is standardised over the 2K pooled, so both windows share one scale. s_abs's self-loops
+    (indicator 1) are no env step: left out, each window spans K steps."""
+    span = min(rb.size, 4 * window)  # a self-loop follows each terminal step: 4K entries hold >= 2K steps
+    idx = torch.arange(rb.pos - span, rb.pos) % rb.capacity  # oldest first
+    idx = idx[rb.views["obs"][idx, -1] == 0][-2 * window :]
     obs, actions = (rb.views[key][idx].to(rb.device) for key in ("obs", "actions"))
     rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), reward_type)
     rewards_exploration = exploration_reward(actor(obs)[1], rewards_imitation if on_imitation_scale else None, 1.0 - obs[:, -1])
@@ -745,7 +748,7 @@ def check_args(args: Args) -> None:
         (0 < args.target_progress < math.inf, "--target-progress must be finite and > 0"),
         (0 < args.gap_threshold < math.inf, "--gap-threshold must be finite and > 0"),
         (0 <= args.adaptation_rate < math.inf, "--adaptation-rate must be finite and >= 0"),
-        (2 * args.adapt_window <= args.buffer_size, "--adapt-window must be at most half of --buffer-size"),
+        (4 * args.adapt_window <= args.buffer_size, "--adapt-window must be at most a quarter of --buffer-size"),
         (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
         (args.total_episodes >= 0, "--total-episodes must be >= 0"),
         (args.batch_size >= 2, "--batch-size must be >= 2"),

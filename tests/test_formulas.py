@@ -117,7 +117,7 @@ class FakeBuffer:
     """A replay buffer whose transitions say their own position: obs[i] = (i, 0) with the indicator 0."""
 
     def __init__(self, size, capacity, pos):
-        self.capacity, self.pos, self.device = capacity, pos, "cpu"
+        self.size, self.capacity, self.pos, self.device = size, capacity, pos, "cpu"
         obs = torch.zeros(capacity, 2)
         obs[:, 0] = torch.arange(capacity, dtype=torch.float32)
         self.views = {"obs": obs, "actions": torch.zeros(capacity, 1)}
@@ -144,6 +144,17 @@ def test_score_windows_calls_the_last_k_written_the_newest(pos):
     recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 3, "airl", False)
     written = [(pos - 6 + i) % 10 for i in range(6)]  # oldest first
     assert recent.tolist() == written[3:] and previous.tolist() == written[:3]
+
+
+def test_score_windows_count_env_steps_not_absorbing_self_loops():
+    """Each termination adds s_abs's self-loop (indicator 1) after its step: the windows skip those entries,
+    so each holds K env steps and the two windows meet at the same step as without absorbing states."""
+    rb = FakeBuffer(size=20, capacity=20, pos=20)
+    loops = [5, 9, 15, 17]  # an entry after a terminal step
+    rb.views["obs"][loops, 1] = 1.0
+    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 4, "airl", False)
+    steps = [i for i in range(20) if i not in loops]
+    assert recent.tolist() == steps[-4:] and previous.tolist() == steps[-8:-4]
 
 
 def test_the_controller_scores_with_the_current_weight():
