@@ -53,7 +53,10 @@ def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
             if any(end.shape[0] != num_transitions for end in ends):
                 raise InputError(f"{path}: per-step terminations/truncations do not fit the {num_transitions} transitions")
             done = np.logical_or.reduce([end.astype(bool) for end in ends])
-            raw["episode_starts"] = np.concatenate([[0], np.flatnonzero(done[:-1]) + 1])  # a last unfinished episode counts too
+            if not done[-1]:
+                done = drop_unfinished_tail(path, raw, done, num_transitions)
+                num_transitions = done.shape[0]
+            raw["episode_starts"] = np.concatenate([[0], np.flatnonzero(done[:-1]) + 1])
     if "episode_starts" not in raw and "episode_lengths" in raw:
         raw["episode_starts"] = np.concatenate([[0], np.cumsum(raw["episode_lengths"].reshape(-1))[:-1]])
     if "episode_lengths" not in raw and "episode_starts" in raw and num_transitions is not None:
@@ -64,6 +67,20 @@ def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
         if not valid or starts[-1] >= len(rewards):
             raise InputError(f"{path}: cannot derive episode_returns: rewards or episode_starts do not fit the transitions")
         raw["episode_returns"] = np.add.reduceat(rewards, starts.astype(np.int64))  # the sum over each episode
+
+
+def drop_unfinished_tail(path: str, raw: dict[str, np.ndarray], done: np.ndarray, num_transitions: int) -> np.ndarray:
+    """A file cut off mid-episode (D4RL's last episode often has no end flag): the steps after the last
+    end are no whole episode, and their return would enter R_e, so they are dropped, with a note."""
+    ends = np.flatnonzero(done)
+    if ends.size == 0:
+        raise InputError(f"{path}: no step of its {num_transitions} ends an episode (terminations/truncations, or terminals/timeouts)")
+    keep = int(ends[-1]) + 1
+    print(f"note: {path}: its last {num_transitions - keep} step(s) end no episode; that unfinished episode is dropped", file=sys.stderr)
+    for key, value in raw.items():
+        if value.ndim > 0 and value.shape[0] == num_transitions:
+            raw[key] = value[:keep]
+    return done[:keep]
 
 
 def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int] = None, env_id: Optional[str] = None,

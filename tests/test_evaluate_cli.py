@@ -258,9 +258,22 @@ def test_d4rl_style_terminals_and_timeouts(tmp_path):
     np.savez(path, **transitions(6), terminals=np.array([0, 1, 0, 0, 0, 0]), timeouts=np.array([0, 0, 0, 0, 1, 0]),
              rewards=np.arange(6.0))  # fmt: skip
     data = load_experts(str(path), 8, 2)
-    # ends after step 1 (terminal) and step 4 (timeout); the last step starts an unfinished third episode
-    assert data["episode_starts"].tolist() == [0, 2, 5] and data["episode_lengths"].tolist() == [2, 3, 1]
-    assert data["terminations"].tolist() == [0, 1, 0, 0, 0, 0] and data["episode_returns"].tolist() == [1.0, 9.0, 5.0]
+    # ends after step 1 (terminal) and step 4 (timeout); the last step, which ends nothing, is dropped
+    assert data["episode_starts"].tolist() == [0, 2] and data["episode_lengths"].tolist() == [2, 3]
+    assert data["terminations"].tolist() == [0, 1, 0, 0, 0] and data["episode_returns"].tolist() == [1.0, 9.0]
+
+
+def test_an_unfinished_last_episode_stays_out_of_the_expert_mean(tmp_path, capsys):
+    """Two whole episodes of return 12.8 and 5 steps cut off mid-episode with reward 1e5 each: R_e stays 12.8."""
+    path = tmp_path / "cut_off.npz"
+    rewards = np.concatenate([np.full(4, 3.2), np.full(4, 3.2), np.full(5, 1e5)])
+    timeouts = np.zeros(13)
+    timeouts[[3, 7]] = 1
+    np.savez(path, **transitions(13), terminals=np.zeros(13), timeouts=timeouts, rewards=rewards)
+    data = load_experts(str(path), 8, 2)
+    assert data["episode_returns"] == pytest.approx([12.8, 12.8]) and data["observations"].shape[0] == 8
+    note = [line for line in capsys.readouterr().err.splitlines() if "unfinished" in line]
+    assert len(note) == 1 and "last 5 step(s)" in note[0]
 
 
 def test_minari_style_terminations_and_truncations(tmp_path):
