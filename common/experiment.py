@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import collections
 import csv
+import hashlib
 import json
 import math
 import os
@@ -236,7 +237,6 @@ def import_wandb():
 def start_tracking(args, run_name: str, run_dir: str) -> None:
     """--track: a Weights & Biases run that syncs the tensorboard scalars and records the config, as
     CleanRL does. Its id comes from the run name, so a resumed run continues the same W&B run."""
-    import hashlib
 
     wandb = import_wandb()
     wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, name=run_name, id=hashlib.sha1(run_name.encode()).hexdigest()[:16],
@@ -268,11 +268,20 @@ def rng_state(env=None) -> dict:
 
 
 def restore_rng_state(rng: dict, env=None, seed: Optional[int] = None) -> None:
+    """Every stream back as the checkpoint saved it. A checkpoint saved without the GPUs this run has (a CPU
+    run resumed on a GPU) holds no state for them: their generators are then reseeded from the saved CPU
+    generator, which differs at every step, so the resumed run does not repeat its first segment's noise."""
     random.setstate(rng["python"])
     np.random.set_state(rng["numpy"])
     torch.set_rng_state(rng["torch"])
-    if rng.get("cuda") and torch.cuda.is_available() and len(rng["cuda"]) == torch.cuda.device_count():
+    saved_gpus, gpus = len(rng.get("cuda") or []), torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if saved_gpus and saved_gpus == gpus:
         torch.cuda.set_rng_state_all(rng["cuda"])
+    elif gpus:
+        torch.cuda.manual_seed_all(int.from_bytes(hashlib.sha256(rng["torch"].numpy().tobytes()).digest()[:8], "little"))
+    if saved_gpus != gpus:
+        print(f"note: the checkpoint was saved with {saved_gpus} GPU(s) and this run has {gpus}: it continues exactly on the CPU "
+              "streams, but its GPU noise differs from an uninterrupted run's", file=sys.stderr)
     if env is not None:
         env.reset(seed=seed)  # builds the env's generators, then they are restored
         env.unwrapped.np_random.bit_generator.state = rng["env"]

@@ -53,3 +53,29 @@ def test_the_scan_finds_a_tensor_made_on_the_cpu(tmp_path):
     path = tmp_path / "bad.py"
     path.write_text("import torch\n\ndef main(device):\n    a = torch.zeros(3, device=device)\n    b = torch.zeros(3)\n")
     assert [(s, n, d) for s, n, d, _ in factory_calls(path)] == [("main", "zeros", True), ("main", "zeros", False)]
+
+
+def test_a_cpu_checkpoint_resumed_on_a_gpu_reseeds_the_gpu_generator(monkeypatch, capsys):
+    """A CPU checkpoint holds no CUDA state. Resumed on a GPU, the device generator must not stay at the run's
+    seed, where the first segment started: it is reseeded from the saved CPU state, a different seed at each
+    checkpoint, with a note on the device change. (The CUDA calls are recorded, not made.)"""
+    import torch
+
+    from common import experiment
+
+    seeds = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    monkeypatch.setattr(torch.cuda, "manual_seed_all", seeds.append)
+    monkeypatch.setattr(torch.cuda, "set_rng_state_all", lambda states: pytest.fail("no CUDA state was saved"))
+    saved = []
+    for step in range(2):
+        torch.manual_seed(1)
+        torch.rand(step + 1)  # the CPU stream at two different points of a run
+        saved.append({"python": __import__("random").getstate(), "numpy": __import__("numpy").random.get_state(),
+                      "torch": torch.get_rng_state(), "cuda": []})
+    seeds.clear()  # torch.manual_seed seeds the (recorded) GPUs too
+    for rng in saved:
+        experiment.restore_rng_state(rng)
+    assert len(seeds) == 2 and seeds[0] != seeds[1] and 1 not in seeds
+    assert capsys.readouterr().err.count("saved with 0 GPU(s) and this run has 1") == 2
