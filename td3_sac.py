@@ -283,6 +283,7 @@ def main(args: Args):
     alpha = log_alpha.detach().exp()
     logs = RunLogs(run_dir, ["episode", "global_step", "return", "length"], checkpoint, with_evals=eval_every > 0)
     guard = NaNGuard(device, checkpoint_path)
+    tape = experiment.EpisodeTape(checkpoint and checkpoint.get("episode_tape"))
     actor_loss = torch.zeros((), device=device)
 
     def test_policy(obs):
@@ -296,17 +297,18 @@ def main(args: Args):
         writer.flush()
         save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
                     "log_alpha": log_alpha.detach(), "replay_buffer": rb.state_dict(), **state, "global_step": global_step,
-                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env)}, checkpoint_path)  # fmt: skip
+                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env),
+                    "episode_tape": tape.state_dict(), "obs": obs}, checkpoint_path)  # fmt: skip
         guard.last_good_step = global_step
 
     def reset_env():
         """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
         if state["episode"] == 0:
-            return env.reset(seed=args.seed)[0]
+            return tape.reset(env, args.seed)
         if state["episode"] % args.reseed_every == 0:
             state["reseeds"] += 1
-            return env.reset(seed=derived_seeds(args.seed, "reseed", state["reseeds"])[-1])[0]
-        return env.reset()[0]
+            return tape.reset(env, derived_seeds(args.seed, "reseed", state["reseeds"])[-1])
+        return tape.reset(env)
 
     def done_training():
         return state["episode"] >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
@@ -315,11 +317,13 @@ def main(args: Args):
     last_checkpoint_step = guard.last_good_step = global_step
     console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step, f"[{args.env_id} seed {args.seed}] ")
     log_step, log_time = global_step, time.time()
-    obs = reset_env()
+    in_flight = checkpoint is not None and checkpoint.get("episode_tape", {}).get("start") is not None
+    obs = tape.replay(env, checkpoint["obs"]) if in_flight else reset_env()  # a mid-episode checkpoint goes on
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
         next_obs, reward, terminated, truncated, info = env.step(action)
+        tape.record(action)
         global_step += 1
         # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
         # a termination (not a truncation) cuts the bootstrap
@@ -370,6 +374,7 @@ def main(args: Args):
                                                                  video_folder=video_folder, video_prefix=f"step{global_step}"))
 
         if terminated or truncated:
+            tape.end()
             state["episode"] += 1
             episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
             logs.episode([state["episode"], global_step, episode_return, episode_length])

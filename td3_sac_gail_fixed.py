@@ -423,6 +423,7 @@ def main(args: Args) -> None:
     global_step, exploration_weight, training_returns, segment_start = state["global_step"], state["exploration_weight"], state["training_returns"], time.time()
     logs = RunLogs(run_dir, ["episode", "global_step", "return", "length", "exploration_weight"], checkpoint)
     guard = NaNGuard(device, checkpoint_path)
+    tape = experiment.EpisodeTape(checkpoint and checkpoint.get("episode_tape"))
     zero = torch.zeros((), device=device)
     actor_loss, disc_loss, disc_logits = zero, zero, torch.zeros(2 * batch_size, device=device)
 
@@ -437,17 +438,18 @@ def main(args: Args) -> None:
         writer.flush()
         save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
                     "replay_buffer": rb.state_dict(), **state, "global_step": global_step, "exploration_weight": exploration_weight,
-                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env)}, checkpoint_path)  # fmt: skip
+                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env),
+                    "episode_tape": tape.state_dict(), "obs": obs}, checkpoint_path)  # fmt: skip
         guard.last_good_step = global_step
 
     def reset_env():
         """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
         if state["episode"] == 0:
-            return env.reset(seed=args.seed)[0]
+            return tape.reset(env, args.seed)
         if state["episode"] % args.reseed_every == 0:
             state["reseeds"] += 1
-            return env.reset(seed=derived_seeds(args.seed, "reseed", state["reseeds"])[-1])[0]
-        return env.reset()[0]
+            return tape.reset(env, derived_seeds(args.seed, "reseed", state["reseeds"])[-1])
+        return tape.reset(env)
 
     def done_training():
         return state["episode"] >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
@@ -456,11 +458,13 @@ def main(args: Args) -> None:
     last_checkpoint_step = guard.last_good_step = global_step
     console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step)
     log_step, log_time = global_step, time.time()
-    obs = reset_env()
+    in_flight = checkpoint is not None and checkpoint.get("episode_tape", {}).get("start") is not None
+    obs = tape.replay(env, checkpoint["obs"]) if in_flight else reset_env()  # a mid-episode checkpoint goes on
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
         next_obs, _, terminated, truncated, info = env.step(action)
+        tape.record(action)
         global_step += 1
         # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
         # a termination leads into s_abs (§4), or, without absorbing states, cuts the bootstrap
@@ -528,6 +532,7 @@ def main(args: Args) -> None:
             log_test(writer, logs, global_step, test, exploration_weight)
 
         if terminated or truncated:
+            tape.end()
             state["episode"] += 1
             episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
             logs.episode([state["episode"], global_step, episode_return, episode_length, exploration_weight])

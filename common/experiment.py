@@ -288,6 +288,41 @@ def restore_rng_state(rng: dict, env=None, seed: Optional[int] = None) -> None:
         env.action_space.np_random.bit_generator.state = rng["action_space"]
 
 
+class EpisodeTape:
+    """The episode in flight: how it started (a seed, or the env's generator before a seedless reset) and the
+    actions since. A checkpoint saved mid-episode (the final one) holds it, and a resume replays it, so the
+    run goes on from the same env state: the partial episode is neither left in the buffer without its end
+    nor missing from the training returns. The envs are deterministic given their generator and actions."""
+
+    def __init__(self, saved: Optional[dict] = None):
+        self.start, self.actions = (saved["start"], list(saved["actions"])) if saved else (None, [])
+
+    def reset(self, env, seed: Optional[int] = None):
+        rng = None if seed is not None else env.unwrapped.np_random.bit_generator.state
+        self.start, self.actions = {"seed": seed, "rng": rng}, []
+        return env.reset(seed=seed)[0]
+
+    def record(self, action) -> None:
+        self.actions.append(np.array(action, copy=True))
+
+    def end(self) -> None:
+        self.start, self.actions = None, []
+
+    def state_dict(self) -> dict:
+        return {"start": self.start, "actions": list(self.actions)}
+
+    def replay(self, env, expected_obs):
+        """Reset as the episode began and step its actions again; returns the observation it reached."""
+        if self.start["seed"] is None:
+            env.unwrapped.np_random.bit_generator.state = self.start["rng"]
+        obs = env.reset(seed=self.start["seed"])[0]
+        for action in self.actions:
+            obs = env.step(action)[0]
+        if not np.array_equal(obs, expected_obs):
+            raise InputError(f"--resume: replaying the episode in flight ({len(self.actions)} steps) did not reach the saved state")
+        return obs
+
+
 # logs that continue where the checkpoint left off
 
 

@@ -68,6 +68,24 @@ def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
             assert torch.equal(value, final_cut[key][name]), (key, name)
 
 
+@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py"])
+def test_a_run_continued_from_its_final_mid_episode_checkpoint_matches_a_longer_run(tiny_experts, script):
+    """The budget ends mid-episode; a larger --total-timesteps continues that episode, not a new one, so the
+    episodes and the replay buffer are those of one run as long."""
+    folder = tiny_experts("Hopper-v5")
+    flags = ("--env-id", "Hopper-v5", "--learning-starts", 100, "--batch-size", 32, "--eval-episodes", 0, "--eval-every", 0,
+             "--torch-threads", 1, "--seed", 2, *(("--adapt-window", 50) if "adaptive" in script else ()))
+    names = [f"{name}_{script[:-3]}" for name in ("short", "long")]
+    run_script(folder, script, *flags, "--total-timesteps", 450, "--exp-name", names[1])
+    run_script(folder, script, *flags, "--total-timesteps", 307, "--exp-name", names[0])
+    short, long = only_run(folder, names[0]), only_run(folder, names[1])
+    assert torch.load(short / "checkpoint.pt", weights_only=False)["episode_tape"]["actions"], "307 should end mid-episode"
+    run_script(folder, script, "--resume", short, "--total-timesteps", 450)
+    assert csv_rows(short / "episodes.csv") == csv_rows(long / "episodes.csv")
+    buffers = [torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"] for run in (short, long)]
+    assert all(torch.equal(buffers[0][key], buffers[1][key]) for key in ("obs", "actions", "next_obs", "terminations"))
+
+
 def test_same_seed_gives_identical_episodes(tiny_experts):
     folder = tiny_experts("Hopper-v5")
     for name in ("same_a", "same_b"):
