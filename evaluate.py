@@ -121,8 +121,10 @@ def normalized_return(mean_return: float, expert_mean_return: float) -> float:
 # ---------------------------------------------------------------------------------------------------
 
 def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100,
-                      video_folder: Optional[str] = None, video_prefix: str = "test", endings: Optional[list] = None) -> list[float]:  # fmt: skip
-    """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream. With
+                      video_folder: Optional[str] = None, video_prefix: str = "test", endings: Optional[list] = None,
+                      stream: str = "test") -> list[float]:  # fmt: skip
+    """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream (or, to
+    choose defaults, its validation stream, which no reported test uses). With
     `video_folder`, the first episode is also recorded there (gymnasium's RecordVideo); rendering does not
     change the returns. With `endings`, a list, each episode's (length, terminated) is appended to it:
     terminated False is a truncation (the time limit)."""
@@ -132,7 +134,7 @@ def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, s
 
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda index: index == 0, name_prefix=video_prefix, disable_logger=True)
     returns = []
-    for episode_seed in derived_seeds(seed, "test", episodes):
+    for episode_seed in derived_seeds(seed, stream, episodes):
         obs, _ = env.reset(seed=episode_seed)
         episode_return, done, length = 0.0, False, 0
         while not done:

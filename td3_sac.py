@@ -14,7 +14,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -54,6 +54,8 @@ class Args:
     """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
     eval_every_episodes: int = 20
     """episodes of each periodic test: the first of the test protocol's seeds"""
+    test_stream: Literal["test", "validation"] = "test"
+    """the seed stream of the test episodes: test (reported results), or validation (choosing defaults)"""
     torch_threads: int = 0
     """torch threads (0: torch's own; sweeps use 1 per worker)"""
     cuda: bool = True
@@ -371,7 +373,7 @@ def main(args: Args):
 
         if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
             log_test(writer, logs, global_step, evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
-                                                                 video_folder=video_folder, video_prefix=f"step{global_step}"))
+                                                                 video_folder=video_folder, video_prefix=f"step{global_step}", stream=args.test_stream))
 
         if terminated or truncated:
             tape.end()
@@ -399,7 +401,7 @@ def main(args: Args):
 
     # evaluation: the shared test protocol of evaluate.py, on the environment's return
     if args.eval_episodes > 0:
-        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, video_folder=video_folder, video_prefix="final")
+        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, stream=args.test_stream, video_folder=video_folder, video_prefix="final")
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, "mean_return": float(np.mean(returns)),
                   "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns), "returns": [float(r) for r in returns],
                   "convergence_episode": evaluate.convergence_episode(training_returns)}  # fmt: skip

@@ -56,6 +56,8 @@ class Args:
     """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
     eval_every_episodes: int = 20
     """episodes of each periodic test: the first of the test protocol's seeds"""
+    test_stream: Literal["test", "validation"] = "test"
+    """the seed stream of the test episodes: test (reported results), or validation (choosing defaults)"""
     torch_threads: int = 0
     """torch threads (0: torch's own; sweeps use 1 per worker)"""
     cuda: bool = True
@@ -528,7 +530,7 @@ def main(args: Args) -> None:
 
         if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
             test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
-                                                                 video_folder=video_folder, video_prefix=f"step{global_step}"), expert_mean_return)
+                                                                 video_folder=video_folder, video_prefix=f"step{global_step}", stream=args.test_stream), expert_mean_return)
             log_test(writer, logs, global_step, test, exploration_weight)
 
         if terminated or truncated:
@@ -560,7 +562,7 @@ def main(args: Args) -> None:
 
     # evaluation: the shared test protocol of evaluate.py
     if args.eval_episodes > 0:
-        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, video_folder=video_folder, video_prefix="final")
+        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, stream=args.test_stream, video_folder=video_folder, video_prefix="final")
         report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
         report["convergence_episode"] = evaluate.convergence_episode(training_returns)
         report["train_time_s"] = train_time_s

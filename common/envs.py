@@ -6,12 +6,12 @@ import numpy as np
 
 from common.files import InputError
 
-SEED_STREAMS = ("reseed", "test", "controller", "rollout")  # [choice] one SeedSequence child per use of randomness
+SEED_STREAMS = ("reseed", "test", "controller", "rollout", "validation")  # [choice] one SeedSequence child per use of randomness
 
 
 def derived_seeds(seed: int, stream: str, count: int) -> list[int]:
     """The first `count` seeds of one stream of `SeedSequence(seed)`: the env reseeds, the test episodes,
-    the controller's scoring noise or the expert rollouts. Runs with different seeds share none of them,
+    the controller's scoring noise, the expert rollouts, or the validation test episodes that choose defaults. Runs with different seeds share none of them,
     and a stream's first n seeds are the same whatever the count, so a 20-episode test is the 100's
     first 20. (A child's seeds do not depend on how many siblings are spawned.)"""
     child = np.random.SeedSequence(seed).spawn(len(SEED_STREAMS))[SEED_STREAMS.index(stream)]

@@ -100,3 +100,35 @@ def test_first_step_at_by_hand():
     with pytest.raises(ValueError):
         first_step_at(steps, returns[:3], 1.0)
 
+
+
+def test_the_validation_stream_shares_no_start_with_any_reported_test():
+    """Defaults are chosen on seeds 101-103 and their validation stream; reported tests use seeds 1-6 and the test stream."""
+    from common.envs import derived_seeds
+
+    reported = {s for seed in range(1, 7) for s in derived_seeds(seed, "test", 100)}
+    validation = {s for seed in (101, 102, 103) for s in derived_seeds(seed, "validation", 100)}
+    assert len(validation) == 300 and not validation & reported
+    assert not validation & {s for seed in (101, 102, 103) for s in derived_seeds(seed, "test", 100)}
+
+
+def test_test_episodes_reset_from_the_stream_asked_for():
+    import gymnasium as gym
+
+    import evaluate
+    from common.envs import derived_seeds
+
+    def by_hand(stream):
+        env, returns = gym.make("LunarLanderContinuous-v3"), []
+        for seed in derived_seeds(5, stream, 2):
+            env.reset(seed=seed)
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, _ = env.step(np.zeros(2, dtype=np.float32))
+                total, done = total + reward, terminated or truncated
+            returns.append(total)
+        return returns
+
+    zero = lambda obs: np.zeros(2, dtype=np.float32)  # noqa: E731
+    validation = evaluate.run_test_episodes(zero, "LunarLanderContinuous-v3", 5, 2, stream="validation")
+    assert validation == by_hand("validation") and validation != by_hand("test")
