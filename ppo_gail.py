@@ -28,7 +28,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import default_expert_path, load_experts_for
+from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for
 from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
@@ -47,6 +47,10 @@ class Args:
     """seed of the experiment"""
     expert_path: Optional[str] = None
     """the experts .npz; unset: experts/<env-id>.npz in this folder, else the one shipped beside the scripts"""
+    expert_episodes: int = 0
+    """keep the first N expert episodes (0: all); R_e is theirs"""
+    expert_subsample: int = 1
+    """keep every K-th transition of each expert episode, from a random offset per episode, as GAIL does (1: all)"""
     total_timesteps: int = 1_000_000
     """total environment steps (a last rollout cut short by the budget is not learned from)"""
     total_episodes: int = 0
@@ -302,6 +306,7 @@ def main(args: Args) -> None:
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
     expert = load_experts_for(args.expert_path, args.env_id, obs_dim, act_dim, envs.single_action_space)
+    expert = keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
     if args.normalize_reward is None:  # [choice] §10: a positive R^I pays for surviving, a centred one does not
         args.normalize_reward = "running" if expert["terminations"].sum() > 0.5 * len(expert["episode_returns"]) else "return"
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)

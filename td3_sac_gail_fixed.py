@@ -27,7 +27,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import default_expert_path, load_experts_for
+from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for
 from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
@@ -46,6 +46,10 @@ class Args:
     """seed of the experiment"""
     expert_path: Optional[str] = None
     """the experts .npz; unset: experts/<env-id>.npz in this folder, else the one shipped beside the scripts"""
+    expert_episodes: int = 0
+    """keep the first N expert episodes (0: all); R_e is theirs"""
+    expert_subsample: int = 1
+    """keep every K-th transition of each expert episode, from a random offset per episode, as GAIL does (1: all)"""
     total_timesteps: int = 1_000_000
     """total environment steps"""
     total_episodes: int = 0
@@ -366,6 +370,7 @@ def main(args: Args) -> None:
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # s without the indicator
+    expert = keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
     reward_type, absorbing_states = defaults_from_experts(expert["terminations"], len(expert["episode_returns"]))
     args.reward_type = args.reward_type or reward_type
     args.absorbing_states = absorbing_states if args.absorbing_states is None else args.absorbing_states

@@ -358,3 +358,35 @@ def load_experts_for(expert_path: str, env_id: str, obs_dim: int, act_dim: int, 
             command += f" --output-dir {folder}"
         raise InputError(f"--expert-path {expert_path}: experts file not found; make it with: {command}")
     return load_experts(expert_path, obs_dim, act_dim, env_id=env_id, action_bounds=bounds)
+
+
+def keep_expert_subset(expert: dict[str, np.ndarray], episodes: int = 0, subsample: int = 1, seed: int = 0) -> dict[str, np.ndarray]:
+    """Scarcer experts, as GAIL and DAC evaluate them: `episodes` > 0 keeps the first that many episodes, and
+    `subsample` K > 1 keeps every K-th transition of each, from a random offset in [0, min(K, length)) per episode (from
+    `seed`), plus a terminated episode's last transition, which the absorbing state follows (§4). The
+    episode returns, and so R_e and P_E, are those of the episodes kept."""
+    available = len(expert["episode_returns"])
+    if episodes < 0 or subsample < 1:
+        raise InputError("--expert-episodes must be >= 0 and --expert-subsample >= 1")
+    if episodes > available:
+        raise InputError(f"--expert-episodes {episodes}: the experts file holds {available} episode(s)")
+    if episodes in (0, available) and subsample == 1:
+        return expert
+    kept_episodes = range(episodes or available)
+    rng = np.random.default_rng(seed)
+    steps, lengths = [], []
+    for i in kept_episodes:
+        start, length = int(expert["episode_starts"][i]), int(expert["episode_lengths"][i])
+        chosen = np.arange(int(rng.integers(min(subsample, length))), length, subsample)  # one step at least
+        if expert["terminations"][start + length - 1] and (chosen.size == 0 or chosen[-1] != length - 1):
+            chosen = np.append(chosen, length - 1)
+        steps.append(start + chosen)
+        lengths.append(len(chosen))
+    index = np.concatenate(steps)
+    subset = {key: expert[key][index] for key in ("observations", "actions", "next_observations", "terminations")}
+    subset["episode_returns"] = expert["episode_returns"][list(kept_episodes)]
+    subset["episode_lengths"] = np.asarray(lengths, dtype=np.int64)
+    subset["episode_starts"] = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+    if len(index) < 2:  # D's input statistics need two samples at least
+        raise InputError(f"--expert-episodes / --expert-subsample keep {len(index)} transition(s); at least 2 are needed")
+    return subset
