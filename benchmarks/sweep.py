@@ -41,19 +41,24 @@ CONFIGS = {
     "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1 --exploration-weight 0"),
     "ppo_gail": (PPO, ""),
     **{f"alpha_{alpha}": (FIXED, f"--alpha {alpha}") for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")},
+    # the task-default candidates (docs/algorithm.md §9), on validation seeds and their test stream
+    "gail_absorbing": (FIXED, "--reward-type gail --absorbing-states True --test-stream validation"),
+    "airl_absorbing": (FIXED, "--reward-type airl --absorbing-states True --test-stream validation"),
+    "airl_plain": (FIXED, "--reward-type airl --absorbing-states False --test-stream validation"),
 }
 PRESETS = {
     # Table II: P_E of the paper's five methods (adaptive_paper is its rule; adaptive, this project's gap rule)
     "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive_paper", "adaptive"],
     "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
     "ablation": ["plain", "fixed", "adaptive_unbounded", "adaptive"],  # Table III, with plain TD3-SAC-GAIL (w = 0) added
+    "task_defaults": ["gail_absorbing", "airl_absorbing", "airl_plain"],  # with --first-seed 101, 150k steps
 }
 
 
 @dataclass
 class Args:
-    preset: Optional[Literal["table2", "alpha", "ablation"]] = None
-    """a named set of configurations (table2, alpha, ablation)"""
+    preset: Optional[Literal["table2", "alpha", "ablation", "task_defaults"]] = None
+    """a named set of configurations (table2, alpha, ablation, task_defaults)"""
     configs: list[str] = field(default_factory=list)
     """configurations by name (see CONFIGS), or custom ones as NAME=SCRIPT FLAGS..."""
     envs: list[str] = field(default_factory=lambda: list(ENVS))
