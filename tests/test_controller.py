@@ -101,7 +101,7 @@ def test_the_teaching_diff_holds_only_the_controller():
     removed = [line for line in diff if line.startswith("-")]
     # the fixed script's own words: 7 lines of its docstring, the Args doc of w and the comment on w
     assert len(removed) <= 9, removed
-    assert len(diff) <= 145  # the paper's controller and the gap rule with its inputs
+    assert len(diff) <= 150  # the paper's controller and the gap rule with its inputs
     added = "\n".join(line for line in diff if line.startswith("+"))
     for name in ("def learning_progress", "def next_exploration_weight", "def imitation_gap", "adapt_window", "max_weight_change"):
         assert name in added

@@ -140,7 +140,7 @@ def toy_replay_buffer(tmp_path, *flags):
 
 
 def test_a_termination_leads_into_the_absorbing_state_and_a_truncation_does_not(tmp_path):
-    rows = toy_replay_buffer(tmp_path)
+    rows = toy_replay_buffer(tmp_path, "--absorbing-states", "True")  # the toy expert terminates: off by default
     # episode 1 terminates at its 3rd step: 3 real transitions, then s_abs's self-loop
     real = [row for row in rows if row[0][2] == 0.0]
     absorbing = [row for row in rows if row[0][2] == 1.0]
