@@ -406,7 +406,7 @@ def main(args: Args):
                   "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns), "returns": [float(r) for r in returns],
                   "convergence_episode": evaluate.convergence_episode(training_returns)}  # fmt: skip
         write_json_atomic(os.path.join(run_dir, "eval.json"), report)
-        writer.add_scalar("eval/mean_return", report["mean_return"], global_step)
+        writer.add_scalar("final/mean_return", report["mean_return"], global_step)  # the final test: keys of its own
         print(f"test: mean return {report['mean_return']:.1f} | reward SD {report['reward_sd']:.1f} | {len(returns)} episodes", flush=True)
     writer.close()
     print(f"run folder: {run_dir}", flush=True)

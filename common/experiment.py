@@ -236,11 +236,13 @@ def import_wandb():
 
 def start_tracking(args, run_name: str, run_dir: str) -> None:
     """--track: a Weights & Biases run that syncs the tensorboard scalars and records the config, as
-    CleanRL does. Its id comes from the run name, so a resumed run continues the same W&B run."""
-
+    CleanRL does. Its id comes from the run name, so a resumed run continues the same W&B run. W&B's own
+    files go beside the run folder (runs/wandb/), never inside the folder it syncs: there it would sync
+    its own mirrored event files again, one level deeper each time."""
     wandb = import_wandb()
     wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, name=run_name, id=hashlib.sha1(run_name.encode()).hexdigest()[:16],
-               resume="allow", dir=run_dir, config=asdict(args), sync_tensorboard=True, save_code=True)  # fmt: skip
+               resume="allow", dir=os.path.dirname(os.path.abspath(run_dir)), config=asdict(args), sync_tensorboard=True,
+               save_code=True)  # fmt: skip
 
 
 def seed_and_pick_device(seed: int, torch_threads: int, cuda: bool) -> torch.device:

@@ -55,7 +55,7 @@ def test_a_short_run_writes_every_output(tiny_experts, env_id):
     found = scalars(run_dir)
     for tag in ("charts/episodic_return", "charts/SPS", "losses/policy_loss", "losses/value_loss", "losses/entropy",
                 "losses/approx_kl", "losses/disc_loss", "disc/expert_accuracy", "disc/policy_accuracy", "rewards/imitation",
-                "eval/mean_return", "eval/expert_surpassing_rate"):  # fmt: skip
+                "final/mean_return", "final/expert_surpassing_rate"):  # fmt: skip
         assert tag in found and all(math.isfinite(v) for v in found[tag]), tag
     assert all(0 <= v <= 1 for v in found["disc/expert_accuracy"] + found["disc/policy_accuracy"])
     assert found["charts/episodic_return"] == pytest.approx([float(row[2]) for row in episodes[1:]])
