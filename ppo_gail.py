@@ -29,7 +29,7 @@ import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
 from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for
-from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
+from common.experiment import NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
 SCRIPT = os.path.basename(__file__)
@@ -381,7 +381,7 @@ def main(args: Args) -> None:
     terminations = np.zeros((num_steps, num_envs), dtype=bool)
     dones = np.zeros((num_steps, num_envs), dtype=bool)
 
-    experiment.catch_stop_signals()
+    experiment.catch_stop_signals(when=f"at the end of this iteration ({args.num_steps} steps and an update)")
     segment_start = time.time()
     last_checkpoint_step = guard.last_good_step = global_step
     console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step)
@@ -507,10 +507,12 @@ def main(args: Args) -> None:
             save_checkpoint()
             last_checkpoint_step = global_step
             if experiment.stop_requested():
-                raise Interrupted(f"stopped at step {global_step}; continue with: python {SCRIPT} --resume {run_dir}")
+                raise experiment.stopped(global_step, run_dir)
 
     if global_step != last_checkpoint_step or checkpoint is None:
         save_checkpoint()
+    if experiment.stop_requested():  # asked for as the budget ran out: never dropped
+        raise experiment.stopped(global_step, run_dir)
     state["train_time_s"] += time.time() - segment_start
     experiment.catch_stop_signals(False)
     console.close()

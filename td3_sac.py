@@ -26,7 +26,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.experiment import Interrupted, NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
+from common.experiment import NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
 SCRIPT = os.path.basename(__file__)
@@ -380,12 +380,13 @@ def main(args: Args):
             state["episode"] += 1
             episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
             logs.episode([state["episode"], global_step, episode_return, episode_length])
-            if experiment.stop_requested() or global_step - last_checkpoint_step >= args.checkpoint_every:
+            if global_step - last_checkpoint_step >= args.checkpoint_every:
                 save_checkpoint()
                 last_checkpoint_step = global_step
-                if experiment.stop_requested():
-                    raise Interrupted(f"stopped at step {global_step}; continue with: python {SCRIPT} --resume {run_dir}")
             obs = reset_env()
+        if experiment.stop_requested():  # at once: the episode in flight is on the tape, so any step resumes exactly
+            save_checkpoint()
+            raise experiment.stopped(global_step, run_dir)
 
         if console.due():
             last = f"{training_returns[-1]:.1f}" if training_returns else "-"
@@ -393,6 +394,8 @@ def main(args: Args):
 
     if global_step != last_checkpoint_step or checkpoint is None:
         save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
+    if experiment.stop_requested():  # asked for as the budget ran out: never dropped
+        raise experiment.stopped(global_step, run_dir)
     experiment.catch_stop_signals(False)
     console.close()
     logs.close()

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import random
+import shlex
 import signal
 import subprocess
 import sys
@@ -33,24 +34,35 @@ class NonFiniteError(Exception):
     """A loss, a reward or a weight became NaN or inf."""
 
 
-# a clean stop: SIGINT / SIGTERM ask the loop to save a checkpoint at the next episode end
+# a clean stop: the first SIGINT / SIGTERM asks the loop to save a checkpoint at the next point it can resume
+# from exactly (the next step; a PPO iteration's end), a second stops at once, keeping the last checkpoint
 
-_stop = {"requested": False}
+_stop = {"requested": False, "when": "after this step"}
 
 
 def request_stop(signum, frame) -> None:
+    if _stop["requested"]:
+        raise KeyboardInterrupt("stopped at once; the last checkpoint is kept")
     _stop["requested"] = True
-    print("stopping: a checkpoint is saved at the end of this episode", flush=True)
+    print(f"stopping: a checkpoint is saved {_stop['when']}; press Ctrl-C again to stop at once, keeping the last checkpoint",
+          file=sys.stderr, flush=True)
 
 
 def stop_requested() -> bool:
     return _stop["requested"]
 
 
-def catch_stop_signals(catch: bool = True) -> None:
+def catch_stop_signals(catch: bool = True, when: str = "after this step") -> None:
     """Route SIGINT and SIGTERM to request_stop (catch=True), or give them back their defaults."""
+    _stop["when"] = when
     signal.signal(signal.SIGINT, request_stop if catch else signal.default_int_handler)
     signal.signal(signal.SIGTERM, request_stop if catch else signal.SIG_DFL)
+
+
+def stopped(step: int, run_dir: str) -> Interrupted:
+    """The stop, with the command that continues the run, as the user can type it from where they are."""
+    script = sys.argv[0] if sys.argv and sys.argv[0].endswith(".py") else "<script>.py"
+    return Interrupted(f"stopped at step {step}; continue with: python {shlex.quote(script)} --resume {shlex.quote(run_dir)}")
 
 
 def run_main(main, args) -> None:

@@ -86,6 +86,59 @@ def test_a_run_continued_from_its_final_mid_episode_checkpoint_matches_a_longer_
     assert all(torch.equal(buffers[0][key], buffers[1][key]) for key in ("obs", "actions", "next_obs", "terminations"))
 
 
+def test_the_first_ctrl_c_stops_mid_episode_and_the_run_resumes_exactly(tiny_experts):
+    """HalfCheetah's episodes last 1000 steps: the stop comes at the next step, not at the episode's end."""
+    folder = tiny_experts("HalfCheetah-v5")
+    flags = ("--env-id", "HalfCheetah-v5", "--total-timesteps", 1200, "--learning-starts", 100, "--batch-size", 32,
+             "--eval-episodes", 0, "--eval-every", 0, "--torch-threads", 1)
+    run_script(folder, "td3_sac_gail_fixed.py", *flags, "--exp-name", "cheetah_straight")
+    script = os.path.join(ROOT, "td3_sac_gail_fixed.py")
+    def ready():  # 5 s after the run opened: past its set-up, a few hundred steps into its first 1000-step episode
+        events = list((folder / "runs").glob("*__cheetah_cut__*/events.out.tfevents.*"))
+        return bool(events) and time.time() - events[0].stat().st_mtime > 5
+    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cheetah_cut"], folder, ready)
+    cut = only_run(folder, "cheetah_cut")
+    checkpoint = torch.load(cut / "checkpoint.pt", weights_only=False)
+    assert code == 130 and "press Ctrl-C again to stop at once" in stderr and f"python {script} --resume" in stderr
+    assert checkpoint["global_step"] < 1000 and checkpoint["episode_tape"]["actions"]  # mid-episode
+    run_script(folder, "td3_sac_gail_fixed.py", "--resume", cut)
+    assert csv_rows(cut / "episodes.csv") == csv_rows(only_run(folder, "cheetah_straight") / "episodes.csv")
+    straight = torch.load(only_run(folder, "cheetah_straight") / "model.pt", weights_only=False)["actor"]
+    resumed = torch.load(cut / "model.pt", weights_only=False)["actor"]
+    assert all(torch.equal(straight[key], resumed[key]) for key in straight)
+
+
+def test_a_second_ctrl_c_stops_at_once():
+    saved = dict(experiment._stop)
+    try:
+        experiment._stop["requested"] = False
+        experiment.request_stop(signal.SIGINT, None)
+        assert experiment.stop_requested()
+        with pytest.raises(KeyboardInterrupt):
+            experiment.request_stop(signal.SIGINT, None)
+    finally:
+        experiment._stop.update(saved)
+
+
+STOP_AT_ONCE = ("import runpy, sys; import common.experiment as e; catch = e.catch_stop_signals; "
+                "e.catch_stop_signals = lambda on=True, **k: (catch(on, **k), e._stop.update(requested=on)); "
+                "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")  # a stop asked for as training starts
+
+
+@pytest.mark.parametrize("script", ["td3_sac_gail_fixed.py", "ppo_gail.py"])
+def test_a_stop_asked_for_is_never_dropped_however_close_the_budget(tiny_experts, script):
+    """A stop at the first step of a 50-step budget, with no episode end before it: the run stops, exit 130,
+    with a checkpoint and no final test, rather than finishing as if no stop had come."""
+    folder = tiny_experts("HalfCheetah-v5")
+    short = ("--num-steps", 64, "--num-minibatches", 2, "--update-epochs", 1) if script == "ppo_gail.py" else ("--learning-starts", 100)
+    flags = ("--env-id", "HalfCheetah-v5", "--total-timesteps", 50, *short, "--eval-episodes", 1, "--torch-threads", 1, "--exp-name", f"stop_now_{script[:-3]}")
+    result = subprocess.run([sys.executable, "-c", STOP_AT_ONCE, os.path.join(ROOT, script), *map(str, flags)],
+                            cwd=folder, capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": ROOT})
+    run_dir = only_run(folder, f"stop_now_{script[:-3]}")
+    assert result.returncode == 130, result.stderr
+    assert (run_dir / "checkpoint.pt").exists() and not (run_dir / "eval.json").exists()
+
+
 def test_same_seed_gives_identical_episodes(tiny_experts):
     folder = tiny_experts("Hopper-v5")
     for name in ("same_a", "same_b"):
