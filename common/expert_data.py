@@ -29,6 +29,43 @@ EXPERT_KEYS = (
 
 
 OTHER_TOOLS_KEYS = ("rewards", "terminals", "timeouts", "truncations")  # per-step arrays other tools write
+# other tools' names for the same arrays: Stable-Baselines 2's ExpertDataset (obs, actions, rewards,
+# episode_returns, episode_starts) and imitation's flattened transitions (obs, acts, next_obs, dones, rews)
+KEY_ALIASES = {"obs": "observations", "acts": "actions", "next_obs": "next_observations", "rews": "rewards"}
+CONVENTIONS = ("this project's (observations, actions, next_observations, terminations, episode_returns, episode_lengths, "
+               "episode_starts), D4RL's (observations, actions, rewards, terminals, timeouts), Stable-Baselines' (obs, actions, "
+               "rewards, episode_starts), imitation's (obs, acts, next_obs, dones) or a Minari dataset")
+
+
+def rename_other_tools_keys(path: str, raw: dict[str, np.ndarray]) -> None:
+    """Other tools' key names to the contract's. imitation's `dones` marks a trajectory's true end only (a
+    truncated one has none), so there an episode also ends where next_obs is not the next row's obs."""
+    for alias, key in KEY_ALIASES.items():
+        if alias in raw and key not in raw:
+            raw[key] = raw.pop(alias)
+    if "dones" in raw and "terminations" not in raw:
+        raw["terminations"] = raw.pop("dones")
+        obs, next_obs = raw.get("observations"), raw.get("next_observations")
+        if obs is not None and next_obs is not None and obs.shape == next_obs.shape and obs.ndim == 2 and len(obs) > 0:
+            ends = raw["terminations"].reshape(-1).astype(bool).copy()
+            ends[:-1] |= np.any(next_obs[:-1] != obs[1:], axis=1)
+            ends[-1] = True  # the last transition ends the last trajectory
+            raw["truncations"] = ends & ~raw["terminations"].reshape(-1).astype(bool)
+    if "observations" not in raw or "actions" not in raw:
+        raise InputError(f"{path}: no observations and actions under any known names; its keys are {', '.join(sorted(raw)) or 'none'}, "
+                         f"and the conventions read are {CONVENTIONS}")
+
+
+def derive_next_observations(path: str, raw: dict[str, np.ndarray]) -> None:
+    """Where a file has no next_observations (D4RL, Stable-Baselines): s' = the next row's s within each
+    episode. An episode's last step, whose s' the file does not hold, repeats its s; the imitators read
+    the experts' (s, a) pairs only, never their s'."""
+    obs, starts = raw["observations"], raw["episode_starts"].reshape(-1).astype(np.int64)
+    next_obs = np.concatenate([obs[1:], obs[-1:]])
+    last_steps = np.append(starts[1:], len(obs)) - 1
+    next_obs[last_steps] = obs[last_steps]
+    raw["next_observations"] = next_obs
+    print(f"note: {path}: no next_observations; derived within each episode (the last step of each repeats its observation)", file=sys.stderr)
 
 
 def derive_episode_arrays(path: str, raw: dict[str, np.ndarray]) -> None:
@@ -96,15 +133,40 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     episode indices)."""
     if not os.path.exists(path):
         raise InputError(f"{path}: experts file not found")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            raw = {key: np.asarray(npz[key]) for key in (*EXPERT_KEYS, *OTHER_TOOLS_KEYS) if key in npz.files}
-    except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
-        raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
+    wanted = (*EXPERT_KEYS, *OTHER_TOOLS_KEYS, *KEY_ALIASES, "dones")
+    if _format_hint(path).startswith(": it is an HDF5 file"):
+        raw = _read_hdf5(path, wanted)
+    else:
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                raw = {key: np.asarray(npz[key]) for key in wanted if key in npz.files}
+                found = sorted(npz.files)
+        except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
+            raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
+        if not {"observations", "obs"} & set(raw) or not {"actions", "acts"} & set(raw):
+            raise InputError(f"{path}: no observations and actions under any known names; its keys are {', '.join(found) or 'none'}, "
+                             f"and the conventions read are {CONVENTIONS}")
     for key, value in raw.items():
         if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
             raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
     return check_experts(path, raw, obs_dim, act_dim, env_id, action_bounds)
+
+
+def _read_hdf5(path: str, wanted: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """A D4RL-style .hdf5 file: its top-level datasets, read with h5py."""
+    try:
+        import h5py
+    except ImportError:
+        raise InputError(f"{path}: an HDF5 file (D4RL's format) needs the optional h5py package: {MINARI_INSTALL}") from None
+    try:
+        with h5py.File(path, "r") as file:
+            raw = {key: np.asarray(file[key]) for key in wanted if key in file and isinstance(file[key], h5py.Dataset)}
+    except OSError as error:
+        raise InputError(f"{path}: cannot read the HDF5 file ({error})") from None
+    if not raw:
+        raise InputError(f"{path}: an HDF5 file without D4RL's top-level datasets (observations, actions, rewards, terminals, timeouts);"
+                         f" a Minari dataset is read by its folder or id")
+    return raw
 
 
 def _format_hint(path: str) -> str:
@@ -125,11 +187,20 @@ def _format_hint(path: str) -> str:
 def check_experts(path: str, raw: dict[str, np.ndarray], obs_dim: Optional[int] = None, act_dim: Optional[int] = None,
                   env_id: Optional[str] = None, action_bounds: Optional[tuple] = None) -> dict[str, np.ndarray]:  # fmt: skip
     """The contract's arrays from raw ones, derived where other conventions give them, converted and checked."""
+    rename_other_tools_keys(path, raw)
+    if "terminations" not in raw and "terminals" not in raw and "episode_starts" in raw:  # Stable-Baselines' files have none
+        raw["terminations"] = np.zeros(len(raw["observations"]), dtype=bool)
+        print(f"note: {path}: no per-step termination flags; every episode is taken to end at a time limit", file=sys.stderr)
     derive_episode_arrays(path, raw)
+    if "next_observations" not in raw and "episode_starts" in raw and "episode_lengths" in raw:
+        derive_next_observations(path, raw)
     missing = [key for key in EXPERT_KEYS if key not in raw]
     if "episode_starts" in missing or "episode_lengths" in missing:
         raise InputError(f"{path}: experts file has no episode boundaries: give episode_starts or episode_lengths, or per-step "
                          f"terminations and truncations (D4RL: terminals and timeouts)")  # fmt: skip
+    if "episode_returns" in missing:
+        raise InputError(f"{path}: no episode returns: give episode_returns, or per-step rewards (imitation: rews) to derive them; "
+                         f"R_e and P_E are measured against them")
     if missing:
         raise InputError(f"{path}: experts file lacks the key(s) {', '.join(missing)}")
     data = {

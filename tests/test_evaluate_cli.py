@@ -55,7 +55,7 @@ def write_npz(path, **overrides):
 
 
 BAD_FILES = {
-    "lacks a key": (dict(next_observations=None), "next_observations"),
+    "lacks a key": (dict(actions=None), "no observations and actions under any known names"),
     "lacks the returns and the rewards to sum": (dict(episode_returns=None), "episode_returns"),
     "rewards of the wrong length": (dict(episode_returns=None, rewards=np.ones(3)), "cannot derive episode_returns"),
     "inconsistent shapes": (dict(actions=np.zeros((3, 2))), "inconsistent"),
