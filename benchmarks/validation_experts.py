@@ -125,13 +125,13 @@ def main(args: Args) -> None:
     critic_optimizer = torch.optim.Adam(critics.parameters(), lr=args.lr, fused=True)
     modules = {"actor": actor, "actor_target": actor_target, "critics": critics, "critic_targets": critic_targets,
                "actor_optimizer": actor_optimizer, "critic_optimizer": critic_optimizer}
-    n = args.total_timesteps
+    n = args.total_timesteps  # a larger budget continues a finished run from its checkpoint
     buffer = {"obs": np.zeros((n, obs_dim), np.float32), "actions": np.zeros((n, act_dim), np.float32),
               "next_obs": np.zeros((n, obs_dim), np.float32), "rewards": np.zeros(n, np.float32), "terminations": np.zeros(n, np.float32)}
     step, episodes, returns, train_time = 0, 0, [], 0.0
     if os.path.exists(checkpoint_path):
         saved = torch.load(checkpoint_path, weights_only=False)
-        if saved["args"] != asdict(args):
+        if {**saved["args"], "total_timesteps": 0} != {**asdict(args), "total_timesteps": 0} or saved["step"] > n:
             sys.exit(f"error: {checkpoint_path} was trained with other settings; delete it or pass those")
         for key, module in modules.items():
             module.load_state_dict(saved[key])
