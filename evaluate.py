@@ -122,17 +122,17 @@ def normalized_return(mean_return: float, expert_mean_return: float) -> float:
 
 def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, seed: int, episodes: int = 100,
                       video_folder: Optional[str] = None, video_prefix: str = "test", endings: Optional[list] = None,
-                      stream: str = "test") -> list[float]:  # fmt: skip
+                      stream: str = "test", video_episodes: int = 1) -> list[float]:  # fmt: skip
     """Returns of `episodes` episodes of `policy` (obs -> action), reset with the seed's test stream (or, to
     choose defaults, its validation stream, which no reported test uses). With
-    `video_folder`, the first episode is also recorded there (gymnasium's RecordVideo); rendering does not
+    `video_folder`, the first `video_episodes` are also recorded there (gymnasium's RecordVideo); rendering does not
     change the returns. With `endings`, a list, each episode's (length, terminated) is appended to it:
     terminated False is a truncation (the time limit)."""
     env = make_checked_env(env_id, **({"render_mode": "rgb_array"} if video_folder else {}))
     if video_folder:
         import gymnasium as gym
 
-        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda index: index == 0, name_prefix=video_prefix, disable_logger=True)
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda index: index < video_episodes, name_prefix=video_prefix, disable_logger=True)
     returns = []
     for episode_seed in derived_seeds(seed, stream, episodes):
         obs, _ = env.reset(seed=episode_seed)
@@ -254,6 +254,10 @@ class Args:
     out: Optional[str] = None
     """the folder for eval.json (default: beside the checkpoint; for a shipped expert actor, recheck/<env-id>/,
     so that the tracked experts/<env-id>/eval.json changes only when named here)"""
+    overwrite: bool = False
+    """replace an eval.json that is already there (a run's own final test, say); without it, such a file is kept"""
+    capture_video: bool = False
+    """record every test episode into <out>/videos/ (headless: MUJOCO_GL=egl unless set)"""
 
 
 def evaluate_checkpoint(args: Args) -> dict:
@@ -296,22 +300,28 @@ def evaluate_checkpoint(args: Args) -> dict:
         raise InputError(f"{args.checkpoint}: the actor does not fit {env_id}'s spaces")
     if not np.all(np.isfinite(action)):
         raise InputError(f"{args.checkpoint}: the actor's actions are not finite (NaN or inf in its weights?)")
+    folder = os.path.dirname(os.path.abspath(args.checkpoint))
+    if args.out is None and os.path.dirname(folder) == os.path.join(PROJECT_ROOT, "experts"):
+        folder = os.path.join("recheck", os.path.basename(folder))  # never over the shipped yardstick unless asked
+    folder = args.out or folder
+    eval_path = os.path.join(folder, "eval.json")
+    if os.path.exists(eval_path) and not args.overwrite:  # before the episodes run: nothing is lost, no time wasted
+        raise InputError(f"{eval_path} exists (a run's own test?); give --out <folder> to write elsewhere, or --overwrite to replace it")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as error:
+        raise InputError(f"--out {folder}: cannot make the folder ({error.strerror or error})") from None
+    from common.experiment import check_video
+
+    video_folder = os.path.join(folder, "videos") if check_video(env_id, args.capture_video) else None
     endings: list[tuple[int, bool]] = []
-    returns = run_test_episodes(policy, env_id, seed, args.episodes, endings=endings)
+    returns = run_test_episodes(policy, env_id, seed, args.episodes, endings=endings, video_folder=video_folder,
+                                video_episodes=args.episodes)
     if not np.all(np.isfinite(returns)):
         raise InputError(f"{args.checkpoint}: the actor's test returns are not finite")
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
     report.update(test_report(returns, expert_mean_return))
     report.update(lengths=[length for length, _ in endings], terminated=[ended for _, ended in endings])  # how each episode ended
-    folder = os.path.dirname(os.path.abspath(args.checkpoint))
-    if args.out is None and os.path.dirname(folder) == os.path.join(PROJECT_ROOT, "experts"):
-        folder = os.path.join("recheck", os.path.basename(folder))  # never over the shipped yardstick unless asked
-    folder = args.out or folder
-    try:
-        os.makedirs(folder, exist_ok=True)
-    except OSError as error:
-        raise InputError(f"--out {folder}: cannot make the folder ({error.strerror or error})") from None
-    eval_path = os.path.join(folder, "eval.json")
     report.update(_training_facts(eval_path))
     yardstick_path = os.path.join(os.path.splitext(args.experts)[0], "eval.json")
     if os.path.abspath(yardstick_path) != os.path.abspath(eval_path):  # the yardstick, unless this is the expert's own test

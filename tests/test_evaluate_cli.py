@@ -14,7 +14,9 @@ ENV = "LunarLanderContinuous-v3"
 
 def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
     folder = tiny_experts(ENV)
-    checkpoint = folder / "experts" / ENV / "model.pt"
+    checkpoint = folder / "a_run" / "model.pt"
+    checkpoint.parent.mkdir()
+    checkpoint.write_bytes((folder / "experts" / ENV / "model.pt").read_bytes())
     result = run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3)
     report = json.loads((checkpoint.parent / "eval.json").read_text())
     meta = json.loads((folder / "experts" / f"{ENV}.json").read_text())
@@ -30,8 +32,23 @@ def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
     ended = sum(report["terminated"])
     assert f"episodes: {ended} terminated, {3 - ended} truncated at the time limit" in result.stdout
     # the protocol is deterministic: the same checkpoint and seed give the same returns
-    run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3)
+    run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3, "--overwrite")
     assert json.loads((checkpoint.parent / "eval.json").read_text())["returns"] == report["returns"]
+
+
+def test_a_runs_eval_json_is_kept_unless_asked_and_videos_are_recorded(tmp_path, checkpoint, tiny_experts):
+    pytest.importorskip("moviepy")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.pt").write_bytes(checkpoint.read_bytes())
+    (run / "eval.json").write_text('{"mean_return": 1.0}')
+    experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
+    result = run_checks_only(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1)
+    assert_input_error(result, "eval.json exists", "--out", "--overwrite")
+    assert (run / "eval.json").read_text() == '{"mean_return": 1.0}'
+    run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 2, "--out", tmp_path / "watch",
+               "--capture-video")  # fmt: skip
+    assert len(list((tmp_path / "watch" / "videos").glob("*.mp4"))) == 2
 
 
 def test_the_test_protocol_tells_a_termination_from_the_time_limit(monkeypatch):
@@ -213,7 +230,7 @@ def test_re_evaluating_a_run_keeps_what_its_eval_json_says_about_training(tmp_pa
     (run / "model.pt").write_bytes(checkpoint.read_bytes())
     (run / "eval.json").write_text(json.dumps({"run_name": "r", "convergence_episode": 42, "mean_return": -1.0}))
     experts = tiny_experts(ENV) / "experts" / f"{ENV}.json"
-    run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1)
+    run_script(tmp_path, "evaluate.py", "--checkpoint", run / "model.pt", "--experts", experts, "--episodes", 1, "--overwrite")
     report = json.loads((run / "eval.json").read_text())
     assert report["run_name"] == "r" and report["convergence_episode"] == 42
     assert len(report["returns"]) == 1 and report["mean_return"] == pytest.approx(report["returns"][0])
