@@ -210,6 +210,8 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, keys: tuple[str, ...] = KEYS):
         idx = torch.randint(self.size, (batch_size,))
+        if self.device.type == "cuda":  # through pinned memory, so that the copy does not block the CPU
+            return [self.views[key][idx].pin_memory().to(self.device, non_blocking=True) for key in keys]
         return [self.views[key][idx].to(self.device) for key in keys]
 
     def state_dict(self):

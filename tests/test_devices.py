@@ -79,3 +79,24 @@ def test_a_cpu_checkpoint_resumed_on_a_gpu_reseeds_the_gpu_generator(monkeypatch
         experiment.restore_rng_state(rng)
     assert len(seeds) == 2 and seeds[0] != seeds[1] and 1 not in seeds
     assert capsys.readouterr().err.count("saved with 0 GPU(s) and this run has 1") == 2
+
+
+@pytest.mark.parametrize("script", ["td3_sac", "td3_sac_gail_fixed", "td3_sac_gail_adaptive"])
+def test_the_cpu_replay_sample_is_the_plain_indexed_batch(script):
+    """The pinned, non-blocking copy is the CUDA path only: on the CPU a batch is exactly the indexed rows."""
+    import importlib
+
+    import numpy as np
+    import torch
+
+    buffer = importlib.import_module(script).ReplayBuffer(3, 2, 50, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    with_reward = "rewards" in buffer.KEYS  # the RL rung stores r; the GAIL rungs score R^I at sample time
+    for _ in range(40):
+        buffer.add(rng.normal(size=3), rng.normal(size=2), rng.normal(size=3), *((rng.normal(),) if with_reward else ()), False)
+    torch.manual_seed(7)
+    batch = buffer.sample(16)
+    torch.manual_seed(7)
+    idx = torch.randint(40, (16,))
+    expected = [torch.from_numpy(getattr(buffer, key)[idx.numpy()]) for key in buffer.KEYS]
+    assert all(b.device.type == "cpu" and not b.is_pinned() and torch.equal(b, e) for b, e in zip(batch, expected))
