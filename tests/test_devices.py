@@ -100,3 +100,20 @@ def test_the_cpu_replay_sample_is_the_plain_indexed_batch(script):
     idx = torch.randint(40, (16,))
     expected = [torch.from_numpy(getattr(buffer, key)[idx.numpy()]) for key in buffer.KEYS]
     assert all(b.device.type == "cpu" and not b.is_pinned() and torch.equal(b, e) for b, e in zip(batch, expected))
+
+
+def test_the_actor_diagnosis_reads_a_model_and_reports_both_policies(tiny_experts):
+    import math
+    import sys
+
+    import torch
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import diagnose_actor
+
+    model = tiny_experts("LunarLanderContinuous-v3") / "experts" / "LunarLanderContinuous-v3" / "model.pt"
+    threads = torch.get_num_threads()
+    report = diagnose_actor.main(diagnose_actor.Args(checkpoint=str(model), episodes=1, samples=4))
+    torch.set_num_threads(threads)
+    assert all(math.isfinite(report[key]) for key in ("deterministic_return", "stochastic_return", "mean_log_std"))
+    assert 0 <= report["saturated_share"] <= 1 and report["sample_mean_vs_tanh_mean"] >= 0
