@@ -18,7 +18,7 @@ import shlex
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Optional
 
 import gymnasium as gym
@@ -89,8 +89,14 @@ class Args:
     """k: the top-k rollout episodes across all seeds make the dataset [choice]"""
     checkpoint_every: int = 50_000
     """save a resumable checkpoint every this many steps (at the next episode end)"""
+    target_return: Optional[float] = None
+    """stop a seed's training at the first check whose deterministic rollouts average at least this (a medium expert)"""
+    check_every: int = 10_000
+    """with --target-return: roll the seed out after every this many steps"""
     output_dir: str = "experts"
-    """where <env-id>.npz, <env-id>.json and <env-id>/model.pt are written"""
+    """where <name>.npz, <name>.json and <name>/model.pt are written"""
+    name: Optional[str] = None
+    """the experts' file name (default: the env id; e.g. Hopper-v5-medium)"""
     overwrite: bool = False
     """replace an existing experts file (and Minari dataset)"""
     minari_dataset_id: Optional[str] = None
@@ -184,8 +190,8 @@ def select_top_episodes(rollouts: dict[int, dict[str, np.ndarray]], k: int):
 
 
 # the settings that shape a trained seed; the others (workers, threads, budget, rollouts, k, paths) may change
-RUN_ONLY_KEYS = ("exp_name", "seed", "num_seeds", "workers", "torch_threads", "cuda", "total_timesteps",
-                 "rollout_episodes", "num_expert_episodes", "checkpoint_every", "output_dir", "overwrite")  # fmt: skip
+RUN_ONLY_KEYS = ("exp_name", "seed", "num_seeds", "workers", "torch_threads", "cuda", "total_timesteps", "rollout_episodes",
+                 "num_expert_episodes", "checkpoint_every", "output_dir", "overwrite", "target_return", "check_every", "name")  # fmt: skip
 
 
 def check_same_settings(args: Args, stored: dict, path: str) -> None:
@@ -200,25 +206,42 @@ def seed_dir(args: Args, seed: int) -> str:
     return os.path.join("runs", args.exp_name, args.env_id, f"seed_{seed}")
 
 
+def seed_is_done(args: Args, done: dict) -> bool:
+    """Rolled out at this budget, or, with --target-return, at a check that reached the target."""
+    if len(done["episode_returns"]) != args.rollout_episodes:
+        return False
+    reached = args.target_return is not None and float(done["episode_returns"].mean()) >= args.target_return
+    return int(done["total_timesteps"]) == args.total_timesteps or reached
+
+
 def run_seeds(args: Args, seeds: list[int]) -> None:
-    """Train, then roll out, each seed in turn. A seed already rolled out at this budget is skipped."""
+    """Train, then roll out, each seed in turn; with --target-return, in steps of --check-every, stopping at
+    the first rollout that reaches it. A seed already done is skipped."""
     for seed in seeds:
         run_dir = seed_dir(args, seed)
         rollouts_path = os.path.join(run_dir, "rollouts.npz")
-        if os.path.exists(rollouts_path):
-            done = load_rollouts(rollouts_path)
-            if int(done["total_timesteps"]) == args.total_timesteps and len(done["episode_returns"]) == args.rollout_episodes:
-                model_path = os.path.join(run_dir, "model.pt")
-                check_same_settings(args, load_model(model_path)["args"], model_path)
-                print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
-                continue
-        actor, train_time = train_seed(args, seed, run_dir)
-        start = time.time() - train_time
-        data = rollout(actor, args.env_id, seed, args.rollout_episodes)
+        if os.path.exists(rollouts_path) and seed_is_done(args, load_rollouts(rollouts_path)):
+            model_path = os.path.join(run_dir, "model.pt")
+            check_same_settings(args, load_model(model_path)["args"], model_path)
+            print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
+            continue
+        budget = args.total_timesteps
+        if args.target_return is not None:  # the first check at or past where a stopped seed's checkpoint is
+            checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
+            stored = torch.load(checkpoint_path, map_location="cpu", weights_only=False)["global_step"] if os.path.exists(checkpoint_path) else 0
+            budget = min(max(1, math.ceil(stored / args.check_every)) * args.check_every, args.total_timesteps)
+        while True:
+            actor, train_time = train_seed(replace(args, total_timesteps=budget), seed, run_dir)
+            start = time.time() - train_time
+            data = rollout(actor, args.env_id, seed, args.rollout_episodes)
+            returns = data["episode_returns"]
+            print(f"[{args.env_id} seed {seed}] deterministic rollouts at {budget} steps: {returns.mean():.1f} +- {returns.std():.1f}",
+                  flush=True)  # fmt: skip
+            if args.target_return is None or returns.mean() >= args.target_return or budget >= args.total_timesteps:
+                break
+            budget = min(budget + args.check_every, args.total_timesteps)
         save_torch({"actor": actor.state_dict(), "args": {**asdict(args), "seed": seed}}, os.path.join(run_dir, "model.pt"), "the model")
-        save_npz(rollouts_path, {**data, "total_timesteps": args.total_timesteps, "wall_time_s": time.time() - start})
-        returns = data["episode_returns"]
-        print(f"[{args.env_id} seed {seed}] deterministic rollouts: {returns.mean():.1f} +- {returns.std():.1f}", flush=True)
+        save_npz(rollouts_path, {**data, "total_timesteps": budget, "wall_time_s": time.time() - start})
 
 
 def load_rollouts(path: str) -> dict[str, np.ndarray]:
@@ -274,6 +297,8 @@ def check_args(args: Args) -> None:
         (0 < args.tau <= 1, "--tau must be in (0, 1]"),
         (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
         (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+        (args.check_every >= 1, "--check-every must be >= 1"),
+        (args.target_return is None or math.isfinite(args.target_return), "--target-return must be finite"),
     ]  # fmt: skip
     for ok, message in checks:
         if not ok:
@@ -306,8 +331,9 @@ def already_made(args: Args, npz_path: str, json_path: str) -> bool:
 def main(args: Args) -> None:
     check_args(args)
     make_checked_env(args.env_id).close()
-    npz_path = os.path.join(args.output_dir, f"{args.env_id}.npz")
-    json_path = os.path.join(args.output_dir, f"{args.env_id}.json")
+    name = args.name or args.env_id
+    npz_path = os.path.join(args.output_dir, f"{name}.npz")
+    json_path = os.path.join(args.output_dir, f"{name}.json")
     if not args.overwrite and already_made(args, npz_path, json_path):
         return
     for path in (npz_path, json_path):
@@ -352,9 +378,9 @@ def main(args: Args) -> None:
 
     # the best seed's actor ships next to the data, so that evaluate.py can re-check the expert
     best_seed = max(seeds, key=lambda s: rollouts[s]["episode_returns"].mean())
-    os.makedirs(os.path.join(args.output_dir, args.env_id), exist_ok=True)
+    os.makedirs(os.path.join(args.output_dir, name), exist_ok=True)
     best = load_model(os.path.join(seed_dir(args, best_seed), "model.pt"))
-    save_torch(best, os.path.join(args.output_dir, args.env_id, "model.pt"), "the model")
+    save_torch(best, os.path.join(args.output_dir, name, "model.pt"), "the model")
     import mujoco
 
     meta = {
@@ -362,6 +388,7 @@ def main(args: Args) -> None:
         "versions": {"gymnasium": gym.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__},
         "seeds": seeds,
         "total_timesteps_per_seed": args.total_timesteps,
+        "target_return": args.target_return,
         "total_timesteps": int(sum(s["total_timesteps"] for s in per_seed)),
         "per_seed": per_seed,
         "best_seed": best_seed,
@@ -376,7 +403,7 @@ def main(args: Args) -> None:
         "wall_time_s": time.time() - started,
         "args": asdict(args),
     }  # fmt: skip
-    save_experts(args.output_dir, args.env_id, dataset, meta)
+    save_experts(args.output_dir, args.env_id, dataset, meta, name)
     if args.minari_dataset_id:
         folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)
         print(f"Minari dataset {args.minari_dataset_id}: {folder}")

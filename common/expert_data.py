@@ -311,13 +311,13 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
     return value
 
 
-def save_experts(output_dir: str, env_id: str, dataset: dict[str, np.ndarray], meta: dict) -> tuple[str, str]:
-    """Write `<output_dir>/<env_id>.npz` (the arrays of EXPERT_KEYS, and per-step `rewards` when given) and its `.json` sidecar (`meta`,
-    which must hold env_id and expert_mean_return), each atomically. Returns both paths."""
+def save_experts(output_dir: str, env_id: str, dataset: dict[str, np.ndarray], meta: dict, name: Optional[str] = None) -> tuple[str, str]:
+    """Write `<output_dir>/<name>.npz` (name: the env id unless given; the arrays of EXPERT_KEYS, and per-step `rewards` when given)
+    and its `.json` sidecar (`meta`, which must hold env_id and expert_mean_return), each atomically. Returns both paths."""
     missing = [key for key in EXPERT_KEYS if key not in dataset]
     if missing or meta.get("env_id") != env_id or "expert_mean_return" not in meta:
         raise ValueError(f"save_experts: the dataset lacks {missing} or the json its env_id / expert_mean_return")
-    npz_path, json_path = (os.path.join(output_dir, f"{env_id}.{ext}") for ext in ("npz", "json"))
+    npz_path, json_path = (os.path.join(output_dir, f"{name or env_id}.{ext}") for ext in ("npz", "json"))
     save_npz(npz_path, {key: dataset[key] for key in (*EXPERT_KEYS, "rewards") if key in dataset}, compressed=True)
     write_json_atomic(json_path, meta)
     return npz_path, json_path

@@ -163,3 +163,25 @@ def test_rerunning_a_finished_command_says_so_and_changes_nothing(tmp_path):
     assert "already made by this command" in result.stdout and npz.stat().st_mtime_ns == before
     result = run_script(tmp_path, "generate_experts.py", *flags, "--rollout-episodes", 3, check=False)
     assert_input_error(result, "LunarLanderContinuous-v3.npz", "exists; pass --overwrite")
+
+
+def test_a_target_return_stops_each_seed_at_its_first_check_that_reaches_it(tmp_path):
+    """A medium expert: checks every 150 steps; a target below any return stops at the first check, and the
+    set is written under its own name with the target in its json."""
+    run_script(tmp_path, "generate_experts.py", "--env-id", "LunarLanderContinuous-v3", "--num-seeds", 1, "--total-timesteps", 600,
+               "--learning-starts", 100, "--batch-size", 32, "--rollout-episodes", 2, "--num-expert-episodes", 2, "--torch-threads", 1,
+               "--target-return", -1e9, "--check-every", 150, "--name", "LunarLanderContinuous-v3-medium", "--exp-name", "medium")
+    meta = json.loads((tmp_path / "experts" / "LunarLanderContinuous-v3-medium.json").read_text())
+    assert meta["target_return"] == -1e9 and meta["per_seed"][0]["total_timesteps"] == 150
+    assert (tmp_path / "experts" / "LunarLanderContinuous-v3-medium" / "model.pt").exists()
+    assert not (tmp_path / "experts" / "LunarLanderContinuous-v3.npz").exists()
+    data = load_experts(str(tmp_path / "experts" / "LunarLanderContinuous-v3-medium.npz"), env_id="LunarLanderContinuous-v3")
+    assert data["episode_returns"].mean() == pytest.approx(meta["expert_mean_return"])
+
+
+def test_a_target_never_reached_trains_to_the_budget_in_checks(tmp_path):
+    result = run_script(tmp_path, "generate_experts.py", "--env-id", "LunarLanderContinuous-v3", "--num-seeds", 1, "--total-timesteps", 500,
+                        "--learning-starts", 100, "--batch-size", 32, "--rollout-episodes", 1, "--num-expert-episodes", 1,
+                        "--torch-threads", 1, "--target-return", 1e9, "--check-every", 300, "--exp-name", "never")
+    assert "rollouts at 300 steps" in result.stdout and "rollouts at 500 steps" in result.stdout
+    assert json.loads((tmp_path / "experts" / "LunarLanderContinuous-v3.json").read_text())["per_seed"][0]["total_timesteps"] == 500
