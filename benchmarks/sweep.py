@@ -45,6 +45,12 @@ CONFIGS = {
     "gail_absorbing": (FIXED, "--reward-type gail --absorbing-states True --test-stream validation"),
     "airl_absorbing": (FIXED, "--reward-type airl --absorbing-states True --test-stream validation"),
     "airl_plain": (FIXED, "--reward-type airl --absorbing-states False --test-stream validation"),
+    # the controller candidates and their references (docs/algorithm.md §9), the same way
+    "val_plain": (FIXED, "--exploration-weight 0 --test-stream validation"),
+    "val_fixed": (FIXED, "--test-stream validation"),
+    "val_gap": (ADAPTIVE, "--test-stream validation"),
+    "val_gap_wmax02": (ADAPTIVE, "--max-weight 0.2 --test-stream validation"),
+    "val_paper_wmax02": (ADAPTIVE, "--controller paper --max-weight 0.2 --test-stream validation"),
 }
 PRESETS = {
     # Table II: P_E of the paper's five methods (adaptive_paper is its rule; adaptive, this project's gap rule)
@@ -52,13 +58,14 @@ PRESETS = {
     "alpha": [f"alpha_{alpha}" for alpha in ("1e-4", "5e-4", "1e-3", "5e-3", "1e-2")],  # Fig. 3
     "ablation": ["plain", "fixed", "adaptive_unbounded", "adaptive"],  # Table III, with plain TD3-SAC-GAIL (w = 0) added
     "task_defaults": ["gail_absorbing", "airl_absorbing", "airl_plain"],  # with --first-seed 101, 150k steps
+    "controllers": ["val_plain", "val_fixed", "val_gap", "val_gap_wmax02", "val_paper_wmax02"],  # --first-seed 101, 300k
 }
 
 
 @dataclass
 class Args:
-    preset: Optional[Literal["table2", "alpha", "ablation", "task_defaults"]] = None
-    """a named set of configurations (table2, alpha, ablation, task_defaults)"""
+    preset: Optional[Literal["table2", "alpha", "ablation", "task_defaults", "controllers"]] = None
+    """a named set of configurations (table2, alpha, ablation, task_defaults, controllers)"""
     configs: list[str] = field(default_factory=list)
     """configurations by name (see CONFIGS), or custom ones as NAME=SCRIPT FLAGS..."""
     envs: list[str] = field(default_factory=lambda: list(ENVS))
