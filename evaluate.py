@@ -21,6 +21,7 @@ import json
 import math
 import os
 import sys
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -133,8 +134,11 @@ def run_test_episodes(policy: Callable[[np.ndarray], np.ndarray], env_id: str, s
         import gymnasium as gym
 
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda index: index < video_episodes, name_prefix=video_prefix, disable_logger=True)
-    returns = []
+    returns, shown = [], time.time()
     for episode_seed in derived_seeds(seed, stream, episodes):
+        if returns and time.time() - shown >= 10:  # progress on a long test, every 10 s
+            print(f"test: {len(returns)}/{episodes} episodes, mean return so far {np.mean(returns):.1f}", flush=True)
+            shown = time.time()
         obs, _ = env.reset(seed=episode_seed)
         episode_return, done, length = 0.0, False, 0
         while not done:

@@ -146,6 +146,8 @@ def rollout(actor, env_id: str, seed: int, episodes: int) -> dict[str, np.ndarra
     columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations", "rewards")}
     returns, lengths = [], []
     for episode_seed in derived_seeds(seed, "rollout", episodes):
+        if returns:
+            print(f"[{env_id} seed {seed}] rollout {len(returns)}/{episodes}: return {returns[-1]:.1f}", flush=True)
         obs, _ = env.reset(seed=episode_seed)
         done, episode_return, length = False, 0.0, 0
         while not done:

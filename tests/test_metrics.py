@@ -132,3 +132,13 @@ def test_test_episodes_reset_from_the_stream_asked_for():
     zero = lambda obs: np.zeros(2, dtype=np.float32)  # noqa: E731
     validation = evaluate.run_test_episodes(zero, "LunarLanderContinuous-v3", 5, 2, stream="validation")
     assert validation == by_hand("validation") and validation != by_hand("test")
+
+
+def test_a_long_test_shows_its_progress(monkeypatch, capsys):
+    import evaluate
+
+    clock = iter(range(0, 10_000, 11))  # 11 s pass between looks
+    monkeypatch.setattr(evaluate.time, "time", lambda: next(clock))
+    evaluate.run_test_episodes(lambda obs: np.zeros(2, dtype=np.float32), "LunarLanderContinuous-v3", 1, 3)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("test: ")]
+    assert lines[0].startswith("test: 1/3 episodes, mean return so far") and len(lines) == 2
