@@ -413,7 +413,68 @@ def main(args: Args) -> None:
           f"R_e = {selected_returns.mean():.1f} +- {selected_returns.std():.1f} (best seed {best_seed})")  # fmt: skip
 
 
-if __name__ == "__main__":
+# ---------------------------------------------------------------------------------------------------
+# export-minari: a shipped set as a Minari dataset, its per-step rewards replayed from the recorded episodes.
+# ---------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ExportArgs:
+    env_id: str
+    """the experts set to export (<experts-dir>/<env-id>.npz and .json)"""
+    dataset_id: Optional[str] = None
+    """the local Minari dataset id; default: <env name in lower case>/td3-sac-expert-v0"""
+    experts_dir: str = "experts"
+    """where the set is"""
+    overwrite: bool = False
+    """replace a Minari dataset of that id"""
+
+
+def replay_rewards(env_id: str, data: dict[str, np.ndarray], meta: dict) -> np.ndarray:
+    """The per-step rewards of a set's episodes, which its npz may not hold: each episode is reset from its
+    recorded rollout seed (the seed's rollout stream, or seed + 200000 + i for sets made before the streams)
+    and stepped with its recorded actions. Refused unless every observation comes back exactly."""
+    env, rewards = make_checked_env(env_id), []
+    for (start, length), source in zip(zip(data["episode_starts"], data["episode_lengths"]), meta["selected"]):
+        steps = slice(int(start), int(start + length))
+        candidates = [derived_seeds(source["seed"], "rollout", source["episode"] + 1)[-1], source["seed"] + 200000 + source["episode"]]
+        for reset_seed in candidates:
+            obs, episode_rewards, same = env.reset(seed=int(reset_seed))[0], [], True
+            for t, action in enumerate(data["actions"][steps]):
+                same = same and np.array_equal(obs.astype(np.float32), data["observations"][steps][t])
+                if not same:
+                    break
+                obs, reward, *_ = env.step(action)
+                episode_rewards.append(reward)
+            if same:
+                break
+        if not same:
+            raise InputError(f"{env_id}: episode {source} does not replay to its stored observations; its rewards cannot be recovered")
+        rewards.extend(episode_rewards)
+    env.close()
+    return np.asarray(rewards, dtype=np.float64)
+
+
+def export_minari(args: ExportArgs) -> str:
+    npz_path, json_path = (os.path.join(args.experts_dir, f"{args.env_id}.{ext}") for ext in ("npz", "json"))
+    data, meta = load_experts(npz_path, env_id=args.env_id), read_json_object(json_path)
+    with np.load(npz_path) as npz:
+        rewards = npz["rewards"] if "rewards" in npz.files else replay_rewards(args.env_id, data, meta)
+    returns = np.add.reduceat(rewards, data["episode_starts"])
+    if not np.allclose(returns, data["episode_returns"], rtol=1e-9, atol=1e-6):
+        raise InputError(f"{npz_path}: the replayed rewards do not sum to the stored episode returns")
+    dataset_id = args.dataset_id or f"{args.env_id.split('-')[0].lower()}/td3-sac-expert-v0"
+    folder = save_minari(dataset_id, args.env_id, {**data, "rewards": rewards}, json.dumps(meta), overwrite=args.overwrite)
+    print(f"Minari dataset {dataset_id}: {folder} ({len(data['episode_returns'])} episodes, R_e = {data['episode_returns'].mean():.1f})")
+    return folder
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["export-minari"]:
+    try:
+        export_minari(tyro.cli(ExportArgs, args=sys.argv[2:], prog="generate_experts.py export-minari"))
+    except InputError as error:
+        fail(str(error))
+elif __name__ == "__main__":
     args = tyro.cli(Args)
     try:
         main(args)

@@ -98,3 +98,33 @@ def test_bad_minari_input_gets_one_line(collected, tmp_path):
                "sys.path.insert(0, os.path.dirname(sys.argv[0])); runpy.run_path(sys.argv[0], run_name='__main__')")
     missing = run(tmp_path, collected, "-c", blocked, script, "--env-id", LL, "--expert-path", "test/ll-random-v0", check=False)
     assert_input_error(missing, "minari package", "requirements-extras.txt")
+
+
+def test_a_shipped_set_exports_to_minari_with_rewards_replayed_from_its_episodes(tmp_path):
+    """The shipped npz holds no rewards: export-minari replays each episode from its recorded seed with its
+    actions, which must give back every stored observation, and the rewards must sum to the stored returns."""
+    from common.expert_data import EXPERT_KEYS, load_experts, load_minari_experts
+
+    root = tmp_path / "root"
+    run(ROOT, root, os.path.join(ROOT, "generate_experts.py"), "export-minari", "--env-id", LL, "--dataset-id", "shipped/ll-v0")
+    shipped = load_experts(os.path.join(ROOT, "experts", f"{LL}.npz"), 8, 2, LL)
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        back = load_minari_experts("shipped/ll-v0", 8, 2, LL)
+        episodes = list(minari.load_dataset("shipped/ll-v0").iterate_episodes())
+    finally:
+        del os.environ["MINARI_DATASETS_PATH"]
+    for key in EXPERT_KEYS:
+        np.testing.assert_allclose(back[key], shipped[key], rtol=1e-6, err_msg=key)
+    np.testing.assert_allclose([episode.rewards.sum() for episode in episodes], shipped["episode_returns"], rtol=1e-9)
+    # a stored observation that the env does not give back: refused, nothing exported
+    tampered = tmp_path / "experts"
+    tampered.mkdir()
+    with np.load(os.path.join(ROOT, "experts", f"{LL}.npz")) as npz:
+        arrays = {key: npz[key].copy() for key in npz.files}
+    arrays["observations"][5, 0] += 1e-3
+    np.savez(tampered / f"{LL}.npz", **arrays)
+    (tampered / f"{LL}.json").write_text(open(os.path.join(ROOT, "experts", f"{LL}.json")).read())
+    refused = run(tmp_path, root, os.path.join(ROOT, "generate_experts.py"), "export-minari", "--env-id", LL, "--experts-dir", tampered,
+                  "--dataset-id", "tampered/ll-v0", check=False)  # fmt: skip
+    assert_input_error(refused, "does not replay to its stored observations")
