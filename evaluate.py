@@ -117,6 +117,16 @@ def normalized_return(mean_return: float, expert_mean_return: float) -> float:
     return mean_return / expert_mean_return if expert_mean_return != 0 else float("nan")
 
 
+def random_policy_return(env_id: str, seed: int, episodes: int = 100) -> float:
+    """R_random, D4RL's floor: the mean return of uniform random actions under the test protocol (the seed's
+    test stream), the action space seeded with the run's seed."""
+    env = make_checked_env(env_id)
+    env.action_space.seed(seed)
+    returns = run_test_episodes(lambda obs: env.action_space.sample(), env_id, seed, episodes)
+    env.close()
+    return float(np.mean(returns))
+
+
 # ---------------------------------------------------------------------------------------------------
 # Test protocol: N deterministic episodes on environments seeded apart from training.
 # ---------------------------------------------------------------------------------------------------

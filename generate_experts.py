@@ -26,6 +26,7 @@ import numpy as np
 import torch
 import tyro
 
+import evaluate
 import td3_sac
 from common.envs import derived_seeds, make_checked_env
 from common.expert_data import import_minari, load_experts, minari_root, save_experts, save_minari
@@ -330,6 +331,11 @@ def already_made(args: Args, npz_path: str, json_path: str) -> bool:
     return True
 
 
+def clearly_above_random(expert_mean_return: float, random_return: float) -> bool:
+    """R_e above R_random by more than a tenth of |R_random| (at least 1): an expert with something to imitate."""
+    return expert_mean_return > random_return + 0.1 * max(abs(random_return), 1.0)
+
+
 def main(args: Args) -> None:
     check_args(args)
     make_checked_env(args.env_id).close()
@@ -405,6 +411,10 @@ def main(args: Args) -> None:
         "wall_time_s": time.time() - started,
         "args": asdict(args),
     }  # fmt: skip
+    meta["random_return"] = evaluate.random_policy_return(args.env_id, args.seed)  # R_random, D4RL's floor
+    if not clearly_above_random(meta["expert_mean_return"], meta["random_return"]):
+        print(f"warning: R_e = {meta['expert_mean_return']:.1f} is not clearly above a uniform random policy's "
+              f"{meta['random_return']:.1f}: these experts show little to imitate; train longer", file=sys.stderr)  # fmt: skip
     save_experts(args.output_dir, args.env_id, dataset, meta, name)
     if args.minari_dataset_id:
         folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)

@@ -10,6 +10,7 @@ import pytest
 import torch
 from conftest import TINY_EXPERT_FLAGS, assert_input_error, run_checks_only, run_script
 
+import generate_experts
 from common.envs import derived_seeds
 from common.expert_data import EXPERT_KEYS, load_experts
 
@@ -185,3 +186,20 @@ def test_a_target_never_reached_trains_to_the_budget_in_checks(tmp_path):
                         "--torch-threads", 1, "--target-return", 1e9, "--check-every", 300, "--exp-name", "never")
     assert "rollouts at 300 steps" in result.stdout and "rollouts at 500 steps" in result.stdout
     assert json.loads((tmp_path / "experts" / "LunarLanderContinuous-v3.json").read_text())["per_seed"][0]["total_timesteps"] == 500
+
+
+def test_experts_no_better_than_random_get_a_warning_and_the_floor_is_recorded(tmp_path):
+    """A few hundred steps of training give a 'LunarLander expert' that crashes like a random policy."""
+    result = run_script(tmp_path, "generate_experts.py", "--env-id", "LunarLanderContinuous-v3", *TINY_EXPERT_FLAGS, "--exp-name", "weak")
+    meta = json.loads((tmp_path / "experts" / "LunarLanderContinuous-v3.json").read_text())
+    import evaluate
+
+    assert meta["random_return"] == pytest.approx(evaluate.random_policy_return("LunarLanderContinuous-v3", 1))
+    weak = not generate_experts.clearly_above_random(meta["expert_mean_return"], meta["random_return"])
+    assert ("not clearly above a uniform random policy" in result.stderr) == weak
+
+
+def test_clearly_above_random_needs_a_margin_of_a_tenth():
+    assert generate_experts.clearly_above_random(-150.0, -180.0) and not generate_experts.clearly_above_random(-170.0, -180.0)
+    assert generate_experts.clearly_above_random(2.0, 0.0) and not generate_experts.clearly_above_random(0.05, 0.0)
+    assert not generate_experts.clearly_above_random(-200.0, -180.0)  # worse than random
