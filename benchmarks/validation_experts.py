@@ -141,7 +141,7 @@ def main(args: Args) -> None:
         experiment.restore_rng_state(saved["rng"], env, args.seed)
         print(f"resumed at step {step}", flush=True)
     scale = torch.as_tensor((high - low) / 2, dtype=torch.float32)
-    experiment.catch_stop_signals()
+    experiment.catch_stop_signals(when="at the end of this episode")
     segment_start, console = time.time(), experiment.Progress(n, step, f"{args.env_id} ")
     obs = env.reset(seed=args.seed)[0] if step == 0 else env.reset()[0]  # a checkpoint is taken at an episode end
     episode_return, last_checkpoint = 0.0, step
