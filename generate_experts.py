@@ -444,23 +444,25 @@ def replay_rewards(env_id: str, data: dict[str, np.ndarray], meta: dict) -> np.n
     """The per-step rewards of a set's episodes, which its npz may not hold: each episode is reset from its
     recorded rollout seed (the seed's rollout stream, or seed + 200000 + i for sets made before the streams)
     and stepped with its recorded actions. Refused unless every observation comes back exactly."""
-    env, rewards = make_checked_env(env_id), []
-    for (start, length), source in zip(zip(data["episode_starts"], data["episode_lengths"]), meta["selected"]):
+    env = make_checked_env(env_id)
+
+    def replay(reset_seed, observations, actions):  # the episode's rewards, or None where it does not come back
+        obs, rewards = env.reset(seed=int(reset_seed))[0], []
+        for stored_obs, action in zip(observations, actions):
+            if not np.array_equal(obs.astype(np.float32), stored_obs):
+                return None
+            obs, reward, *_ = env.step(action)
+            rewards.append(reward)
+        return rewards
+
+    rewards = []
+    for start, length, source in zip(data["episode_starts"], data["episode_lengths"], meta["selected"]):
         steps = slice(int(start), int(start + length))
-        candidates = [derived_seeds(source["seed"], "rollout", source["episode"] + 1)[-1], source["seed"] + 200000 + source["episode"]]
-        for reset_seed in candidates:
-            obs, episode_rewards, same = env.reset(seed=int(reset_seed))[0], [], True
-            for t, action in enumerate(data["actions"][steps]):
-                same = same and np.array_equal(obs.astype(np.float32), data["observations"][steps][t])
-                if not same:
-                    break
-                obs, reward, *_ = env.step(action)
-                episode_rewards.append(reward)
-            if same:
-                break
-        if not same:
+        seeds = (derived_seeds(source["seed"], "rollout", source["episode"] + 1)[-1], source["seed"] + 200000 + source["episode"])
+        replayed = next((r for r in (replay(s, data["observations"][steps], data["actions"][steps]) for s in seeds) if r is not None), None)
+        if replayed is None:
             raise InputError(f"{env_id}: episode {source} does not replay to its stored observations; its rewards cannot be recovered")
-        rewards.extend(episode_rewards)
+        rewards.extend(replayed)
     env.close()
     return np.asarray(rewards, dtype=np.float64)
 

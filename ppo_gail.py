@@ -530,7 +530,7 @@ def main(args: Args) -> None:
         report["train_time_s"] = state["train_time_s"]
         report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick
         write_json_atomic(os.path.join(run_dir, "eval.json"), report)
-        writer.add_scalar("final/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)  # the final test: keys of its own
+        writer.add_scalar("final/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)
         writer.add_scalar("final/mean_return", report["mean_return"], global_step)  # the final test: keys of its own
         print(f"test: {evaluate.format_report(report)}", flush=True)
     writer.close()

@@ -321,8 +321,7 @@ def main(args: Args):
     last_checkpoint_step = guard.last_good_step = global_step
     console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step, f"[{args.env_id} seed {args.seed}] ")
     log_step, log_time = global_step, time.time()
-    in_flight = checkpoint is not None and checkpoint.get("episode_tape", {}).get("start") is not None
-    obs = tape.replay(env, checkpoint["obs"]) if in_flight else reset_env()  # a mid-episode checkpoint goes on
+    obs = tape.replay(env, checkpoint["obs"]) if tape.start is not None else reset_env()  # a mid-episode checkpoint goes on
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)

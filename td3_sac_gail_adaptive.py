@@ -574,8 +574,7 @@ def main(args: Args) -> None:
     last_checkpoint_step = guard.last_good_step = global_step
     console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step)
     log_step, log_time = global_step, time.time()
-    in_flight = checkpoint is not None and checkpoint.get("episode_tape", {}).get("start") is not None
-    obs = tape.replay(env, checkpoint["obs"]) if in_flight else reset_env()  # a mid-episode checkpoint goes on
+    obs = tape.replay(env, checkpoint["obs"]) if tape.start is not None else reset_env()  # a mid-episode checkpoint goes on
     while not done_training():
         # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
@@ -692,7 +691,7 @@ def main(args: Args) -> None:
         report["train_time_s"] = train_time_s
         report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick
         write_json_atomic(os.path.join(run_dir, "eval.json"), report)
-        writer.add_scalar("final/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)  # the final test: keys of its own
+        writer.add_scalar("final/expert_surpassing_rate", report["expert_surpassing_rate"], global_step)
         writer.add_scalar("final/mean_return", report["mean_return"], global_step)  # the final test: keys of its own
         print(f"test: {evaluate.format_report(report)}", flush=True)
     writer.close()

@@ -26,8 +26,9 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import generate_experts  # noqa: E402
 from common import experiment  # noqa: E402
-from common.envs import derived_seeds, make_checked_env  # noqa: E402
+from common.envs import make_checked_env  # noqa: E402
 from common.expert_data import save_experts  # noqa: E402
 from common.files import save_torch  # noqa: E402
 
@@ -70,6 +71,8 @@ class Actor(nn.Module):
     def forward(self, obs):
         return torch.tanh(self.net(obs)) * self.scale + self.bias
 
+    deterministic = forward  # the name generate_experts.rollout acts through
+
 
 class Critic(nn.Module):
     def __init__(self, obs_dim, act_dim):
@@ -78,33 +81,6 @@ class Critic(nn.Module):
 
     def forward(self, obs, action):
         return self.net(torch.cat([obs, action], -1)).squeeze(-1)
-
-
-def rollout(actor, env_id: str, seed: int, episodes: int) -> dict[str, np.ndarray]:
-    env = make_checked_env(env_id)
-    columns = {key: [] for key in ("observations", "actions", "next_observations", "terminations", "rewards")}
-    returns, lengths = [], []
-    for episode_seed in derived_seeds(seed, "rollout", episodes):
-        obs, _ = env.reset(seed=episode_seed)
-        done, total, length = False, 0.0, 0
-        while not done:
-            with torch.no_grad():
-                action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-            next_obs, reward, terminated, truncated, _ = env.step(action)
-            for key, value in zip(columns, (obs, action, next_obs, terminated, reward)):
-                columns[key].append(value)
-            total, length, obs, done = total + float(reward), length + 1, next_obs, terminated or truncated
-        returns.append(total)
-        lengths.append(length)
-        print(f"rollout {len(returns)}/{episodes}: return {total:.1f}, length {length}", flush=True)
-    env.close()
-    data = {key: np.asarray(value, dtype=np.float32) for key, value in columns.items()}
-    data["terminations"] = data["terminations"].astype(bool)
-    data["rewards"] = np.asarray(columns["rewards"], dtype=np.float64)
-    data["episode_returns"] = np.asarray(returns, dtype=np.float64)
-    data["episode_lengths"] = np.asarray(lengths, dtype=np.int64)
-    data["episode_starts"] = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
-    return data
 
 
 def main(args: Args) -> None:
@@ -195,7 +171,7 @@ def main(args: Args) -> None:
             console(step, f"{episodes} episodes | last return {returns[-1] if returns else float('nan'):.1f}")
     console.close()
     train_time += time.time() - segment_start
-    data = rollout(actor, args.env_id, args.seed, args.rollout_episodes)
+    data = generate_experts.rollout(actor, args.env_id, args.seed, args.rollout_episodes)
     mean = float(data["episode_returns"].mean())
     meta = {"env_id": args.env_id, "expert_mean_return": mean, "learner": "TD3 (deterministic tanh actor, 256-256, no entropy)",
             "settings": asdict(args), "train_time_s": train_time, "rollout_returns": data["episode_returns"].tolist(),

@@ -47,13 +47,9 @@ def rename_other_tools_keys(path: str, raw: dict[str, np.ndarray]) -> None:
         raw["terminations"] = raw.pop("dones")
         obs, next_obs = raw.get("observations"), raw.get("next_observations")
         if obs is not None and next_obs is not None and obs.shape == next_obs.shape and obs.ndim == 2 and len(obs) > 0:
-            ends = raw["terminations"].reshape(-1).astype(bool).copy()
-            ends[:-1] |= np.any(next_obs[:-1] != obs[1:], axis=1)
-            ends[-1] = True  # the last transition ends the last trajectory
-            raw["truncations"] = ends & ~raw["terminations"].reshape(-1).astype(bool)
-    if "observations" not in raw or "actions" not in raw:
-        raise InputError(f"{path}: no observations and actions under any known names; its keys are {', '.join(sorted(raw)) or 'none'}, "
-                         f"and the conventions read are {CONVENTIONS}")
+            terminal = raw["terminations"].reshape(-1).astype(bool)
+            ends = np.append(np.any(next_obs[:-1] != obs[1:], axis=1), True)  # the last transition ends the last trajectory
+            raw["truncations"] = ends & ~terminal
 
 
 def derive_next_observations(path: str, raw: dict[str, np.ndarray]) -> None:
@@ -134,26 +130,18 @@ def load_experts(path: str, obs_dim: Optional[int] = None, act_dim: Optional[int
     if not os.path.exists(path):
         raise InputError(f"{path}: experts file not found")
     wanted = (*EXPERT_KEYS, *OTHER_TOOLS_KEYS, *KEY_ALIASES, "dones")
-    if _format_hint(path).startswith(": it is an HDF5 file"):
-        raw = _read_hdf5(path, wanted)
-    else:
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                raw = {key: np.asarray(npz[key]) for key in wanted if key in npz.files}
-                found = sorted(npz.files)
-        except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
-            raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
-        if not {"observations", "obs"} & set(raw) or not {"actions", "acts"} & set(raw):
-            raise InputError(f"{path}: no observations and actions under any known names; its keys are {', '.join(found) or 'none'}, "
-                             f"and the conventions read are {CONVENTIONS}")
+    raw, found = (_read_hdf5 if _file_head(path).startswith(HDF5_MAGIC) else _read_npz)(path, wanted)
+    if not {"observations", "obs"} & set(raw) or not {"actions", "acts"} & set(raw):
+        raise InputError(f"{path}: no observations and actions under any known names; its keys are {', '.join(found) or 'none'}, "
+                         f"and the conventions read are {CONVENTIONS}")
     for key, value in raw.items():
         if not (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_) or np.iscomplexobj(value):
             raise InputError(f"{path}: {key} has non-real dtype {value.dtype}")
     return check_experts(path, raw, obs_dim, act_dim, env_id, action_bounds)
 
 
-def _read_hdf5(path: str, wanted: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """A D4RL-style .hdf5 file: its top-level datasets, read with h5py."""
+def _read_hdf5(path: str, wanted: tuple[str, ...]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """A D4RL-style .hdf5 file: its wanted top-level datasets, read with h5py, and all its top-level names."""
     try:
         import h5py
     except ImportError:
@@ -161,22 +149,34 @@ def _read_hdf5(path: str, wanted: tuple[str, ...]) -> dict[str, np.ndarray]:
     try:
         with h5py.File(path, "r") as file:
             raw = {key: np.asarray(file[key]) for key in wanted if key in file and isinstance(file[key], h5py.Dataset)}
+            return raw, sorted(file)
     except OSError as error:
         raise InputError(f"{path}: cannot read the HDF5 file ({error})") from None
-    if not raw:
-        raise InputError(f"{path}: an HDF5 file without D4RL's top-level datasets (observations, actions, rewards, terminals, timeouts);"
-                         f" a Minari dataset is read by its folder or id")
-    return raw
+
+
+def _read_npz(path: str, wanted: tuple[str, ...]) -> tuple[dict[str, np.ndarray], list[str]]:
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {key: np.asarray(npz[key]) for key in wanted if key in npz.files}, sorted(npz.files)
+    except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
+        raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
+
+
+HDF5_MAGIC = b"\x89HDF"
+
+
+def _file_head(path: str) -> bytes:
+    try:
+        with open(path, "rb") as file:
+            return file.read(8)
+    except OSError:
+        return b""
 
 
 def _format_hint(path: str) -> str:
     """What an unreadable experts file is, from its first bytes, where another format is recognised."""
-    try:
-        with open(path, "rb") as file:
-            head = file.read(8)
-    except OSError:
-        return ""
-    formats = {b"\x93NUMPY": "a single .npy array, not an .npz of named arrays", b"\x89HDF": "an HDF5 file (D4RL or Minari's data file), not an .npz",
+    head = _file_head(path)
+    formats = {b"\x93NUMPY": "a single .npy array, not an .npz of named arrays", HDF5_MAGIC: "an HDF5 file (D4RL or Minari's data file), not an .npz",
                b"\x80": "a pickle, which is not read for safety; save the arrays with numpy.savez"}  # fmt: skip
     for magic, name in formats.items():
         if head.startswith(magic):

@@ -170,19 +170,23 @@ def test_reward_scaling_matches_gymnasiums_normalize_reward_through_terminations
     np.testing.assert_allclose(scaled[:, 0], expected, rtol=1e-3)  # the running statistics' prior count, 1e-4, against 0
 
 
+class FakeEnvs:
+    """A vector env that records the seeds it is reset with."""
+
+    def __init__(self, num_envs):
+        self.num_envs = num_envs
+        self.envs = [type("E", (), {"unwrapped": type("U", (), {"np_random": np.random.default_rng(0)})()})() for _ in range(num_envs)]
+
+    def reset(self, seed, options):
+        self.seeds = seed
+        return np.zeros((self.num_envs, 1)), {}
+
+
 def test_first_seeds_of_several_envs_come_from_the_reseed_stream():
     """Env 0 starts from the run's seed, the others from the reseed stream: seeds 1 and 2 share no start."""
-    class FakeEnvs:
-        num_envs = 3
-        envs = [type("E", (), {"unwrapped": type("U", (), {"np_random": np.random.default_rng(0)})()})() for _ in range(3)]
-
-        def reset(self, seed, options):
-            self.seeds = seed
-            return np.zeros((3, 1)), {}
-
     starts = {}
     for seed in (1, 2):
-        envs = FakeEnvs()
+        envs = FakeEnvs(3)
         state = {"starts": [None] * 3, "actions": [[], [], []], "episode_returns": [0.0] * 3, "episode_lengths": [0] * 3, "reseeds": 0}
         ppo_gail.start_episodes(envs, np.array([True, True, True]), state, ppo_gail.Args(seed=seed))
         assert envs.seeds == [seed, *ppo_gail.derived_seeds(seed, "reseed", 2)] and state["reseeds"] == 2
@@ -242,15 +246,7 @@ def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
 
 def test_two_envs_ending_together_reseed_as_their_episodes_are_counted(monkeypatch):
     """Episodes 9 and 10 end on the same step: only the env whose episode was the 10th reseeds."""
-    class FakeEnvs:
-        num_envs = 2
-        envs = [type("E", (), {"unwrapped": type("U", (), {"np_random": np.random.default_rng(0)})()})() for _ in range(2)]
-
-        def reset(self, seed, options):
-            self.seeds = seed
-            return np.zeros((2, 1)), {}
-
-    envs, state = FakeEnvs(), {"starts": [{}, {}], "actions": [[], []], "episode_returns": [0.0, 0.0], "episode_lengths": [0, 0], "reseeds": 0}
+    envs, state = FakeEnvs(2), {"starts": [{}, {}], "actions": [[], []], "episode_returns": [0.0, 0.0], "episode_lengths": [0, 0], "reseeds": 0}
     args = ppo_gail.Args(seed=1, reseed_every=10)
     ppo_gail.start_episodes(envs, np.array([True, True]), state, args, np.zeros((2, 1)), reseed=np.array([False, True]))
     assert envs.seeds[0] is None and envs.seeds[1] == ppo_gail.derived_seeds(1, "reseed", 1)[0] and state["reseeds"] == 1
