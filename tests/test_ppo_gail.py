@@ -224,7 +224,7 @@ def test_sigint_then_resume_matches_an_uninterrupted_run(tiny_experts):
     run_script(folder, "ppo_gail.py", *flags, "--exp-name", "ppo_straight")
     straight = only_run(folder, "ppo_straight")
 
-    def ready():
+    def ready(process):
         files = list((folder / "runs").glob("*__ppo_cut__*/episodes.csv"))
         return bool(files) and len(csv_rows(files[0])) > 1 and int(csv_rows(files[0])[-1][1]) > 1100
 

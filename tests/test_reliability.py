@@ -23,7 +23,7 @@ def interrupt_when(command, cwd, ready):
     """Start `command`, send SIGINT once `ready()` holds, and return the finished process."""
     process = subprocess.Popen([sys.executable, *command], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not ready() and process.poll() is None and time.time() < deadline:
+    while process.poll() is None and not ready(process) and time.time() < deadline:
         time.sleep(0.05)
     assert process.poll() is None, "the run ended before it could be interrupted"
     process.send_signal(signal.SIGINT)
@@ -31,8 +31,25 @@ def interrupt_when(command, cwd, ready):
     return process.returncode, stdout, stderr
 
 
+def catches_sigterm(pid: int) -> bool:
+    """Whether the process has its own SIGTERM handler: the scripts install one as their training loop starts."""
+    with open(f"/proc/{pid}/status") as status:
+        caught = next(int(line.split()[1], 16) for line in status if line.startswith("SigCgt:"))
+    return bool(caught & 1 << (signal.SIGTERM - 1))
+
+
+def training_for(seconds: float):
+    """Ready `seconds` after the run's loop has begun, however long its set-up took on this machine."""
+    began = []
+    def ready(process):
+        if not began and catches_sigterm(process.pid):
+            began.append(time.time())
+        return bool(began) and time.time() - began[0] > seconds
+    return ready
+
+
 def learning_has_started(run_glob):
-    def ready():
+    def ready(process):
         files = list(run_glob())
         if not files:
             return False
@@ -93,10 +110,7 @@ def test_the_first_ctrl_c_stops_mid_episode_and_the_run_resumes_exactly(tiny_exp
              "--eval-episodes", 0, "--eval-every", 0, "--torch-threads", 1)
     run_script(folder, "td3_sac_gail_fixed.py", *flags, "--exp-name", "cheetah_straight")
     script = os.path.join(ROOT, "td3_sac_gail_fixed.py")
-    def ready():  # 5 s after the run opened: past its set-up, a few hundred steps into its first 1000-step episode
-        events = list((folder / "runs").glob("*__cheetah_cut__*/events.out.tfevents.*"))
-        return bool(events) and time.time() - events[0].stat().st_mtime > 5
-    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cheetah_cut"], folder, ready)
+    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cheetah_cut"], folder, training_for(1.0))
     cut = only_run(folder, "cheetah_cut")
     checkpoint = torch.load(cut / "checkpoint.pt", weights_only=False)
     assert code == 130 and "press Ctrl-C again to stop at once" in stderr and f"python {script} --resume" in stderr
