@@ -462,17 +462,21 @@ def test_report_rows_follow_the_paper_then_the_numbers_in_configuration_names():
 
 
 def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them():
-    """A README table with a report's header (summary, Table II, time to expert, periodic tests) is rows of one
-    committed results/*/report/*.md table with that header, in its order: none is typed in, none is stale."""
+    """A table in the README or docs/ with a report's header (summary, Table II, time to expert, periodic tests)
+    is rows of one committed report table (results/*/report/*.md, results/summary/*.md) with that header, in its
+    order: none is typed in, none is stale. The README shows at least one (its Table II)."""
     reports = {}
-    for path in glob.glob(os.path.join(ROOT, "results", "*", "report", "*.md")):
+    for path in glob.glob(os.path.join(ROOT, "results", "*", "report", "*.md")) + glob.glob(os.path.join(ROOT, "results", "summary", "*.md")):
         with open(path) as file:
             for table in markdown_tables(file.read()):
                 reports.setdefault(table[0], []).append(table[2:])
-    with open(os.path.join(ROOT, "README.md")) as file:
-        readme = markdown_tables(file.read())
-    checked = [table for table in readme if table[0].startswith(("| env |", "| env steps |"))]
-    assert len(checked) >= 3
+    checked = []
+    for path in [os.path.join(ROOT, "README.md"), *sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))]:
+        with open(path) as file:
+            found = [table for table in markdown_tables(file.read()) if table[0].startswith(("| env |", "| env steps |"))]
+        if path.endswith("README.md"):
+            assert found, "the README shows no report table"
+        checked += found
     for table in checked:
         assert table[0] in reports, table[0]
         stale = [row for row in table[2:] if not any(row in rows for rows in reports[table[0]])]
@@ -480,9 +484,9 @@ def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them(
         assert any([row for row in rows if row in table[2:]] == table[2:] for rows in reports[table[0]]), table
 
 
-def test_the_readme_shows_the_shipped_experts_table_as_expert_table_prints_it(tmp_path):
+def test_the_docs_show_the_shipped_experts_table_as_expert_table_prints_it(tmp_path):
     (printed,) = markdown_tables(run_script(tmp_path, "benchmarks/expert_table.py").stdout)
-    with open(os.path.join(ROOT, "README.md")) as file:
+    with open(os.path.join(ROOT, "docs", "experts.md")) as file:
         assert printed in markdown_tables(file.read())
 
 
