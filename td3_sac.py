@@ -1,7 +1,7 @@
 """The TD3-SAC hybrid on the environment's reward (docs/algorithm.md §1-§3): the RL learner of the ladder.
 
 Twin critics with TD3's clipped double-Q target, target policy smoothing and delayed actor updates,
-and SAC's squashed-Gaussian actor with its entropy term, alpha auto-tuned as in SAC [choice].
+and SAC's squashed-Gaussian actor with its entropy term (alpha fixed, or tuned as in SAC with --autotune).
 `generate_experts.py` trains it per seed to make the expert data; `diff td3_sac.py td3_sac_gail_fixed.py`
 shows what GAIL adds.
 
@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import math
 import os
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Literal, Optional
 
 import gymnasium as gym
@@ -23,51 +22,19 @@ import torch.nn as nn
 import torch.nn.functional as F
 import tyro
 
-import evaluate
 from common import experiment
-from common.envs import derived_seeds, make_checked_env
-from common.experiment import NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
-from common.files import InputError, save_torch, write_json_atomic
+from common.envs import make_checked_env
+from common.experiment import NonFiniteError  # noqa: F401 (for callers)
+from common.files import InputError
 
 SCRIPT = os.path.basename(__file__)
-CHECKPOINT_FORMAT = 4  # 4: train_time_s; 3: the GAIL scripts' indicator at 10 and R^E over real states; 2: SeedSequence reseeds
+CHECKPOINT_FORMAT = 4
 
 
 @dataclass
-class Args:
-    # the run
+class Args(experiment.RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    env_id: str = "Hopper-v5"
-    """the id of the environment"""
-    seed: int = 1
-    """seed of the experiment"""
-    run_dir: Optional[str] = None
-    """the run folder (default: runs/<run_name>)"""
-    total_timesteps: int = 1_000_000
-    """total environment steps"""
-    total_episodes: int = 0
-    """stop after this many episodes instead (0: unused; the paper trains 2000)"""
-    eval_episodes: int = 100
-    """deterministic test episodes at the end (0: skip)"""
-    eval_every: int = 50_000
-    """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
-    eval_every_episodes: int = 20
-    """episodes of each periodic test: the first of the test protocol's seeds"""
-    test_stream: Literal["test", "validation"] = "test"
-    """the seed stream of the test episodes: test (reported results), or validation (choosing defaults)"""
-    torch_threads: int = 0
-    """torch threads (0: torch's own; sweeps use 1 per worker)"""
-    cuda: bool = True
-    """use a GPU when one is present"""
-    track: bool = False
-    """send the run to Weights & Biases (the tensorboard scalars, synced, and the config), as CleanRL does"""
-    wandb_project_name: str = "adaptive-td3-sac-gail"
-    """the W&B project"""
-    wandb_entity: Optional[str] = None
-    """the W&B entity (team); unset: your default"""
-    capture_video: bool = False
-    """record the first episode of each test into runs/<run_name>/videos/ (headless: MUJOCO_GL=egl unless set)"""
     # the method
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
@@ -91,19 +58,12 @@ class Args:
     """sigma_target: std of the target policy smoothing noise"""
     noise_clip: float = 0.5
     """c: the clip of the target policy smoothing noise"""
-    alpha: float = 0.2
-    """the entropy coefficient (the initial value when autotuned)"""
-    autotune: bool = True
-    """auto-tune alpha to a target entropy of -|A|, as in SAC [choice]"""
+    alpha: float = 1e-3
+    """the entropy coefficient alpha (the paper's best of 1e-4 .. 1e-2); the initial value with --autotune"""
+    autotune: bool = False
+    """tune alpha to a target entropy of -|A|, as SAC does (generate_experts.py does)"""
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critics"""
-    reseed_every: int = 10
-    """reset the environment with a new seed every this many episodes (paper section III-A)"""
-    # reliability
-    checkpoint_every: int = 50_000
-    """save a resumable checkpoint every this many steps (at the next episode end), and on SIGINT/SIGTERM"""
-    resume: Optional[str] = None
-    """continue the run in this folder (runs/<run_name>) with the settings it was started with"""
 
 
 def make_env(env_id: str):
@@ -182,8 +142,7 @@ class TwinCritic(nn.Module):
 
 @torch.no_grad()
 def soft_update(target_params, params, tau: float) -> None:
-    """theta^- <- tau theta + (1 - tau) theta^-, outside autograd. Recorded by autograd, each update would
-    chain onto the last one and the targets' history would grow by a few KB per step without end."""
+    """theta^- <- tau theta + (1 - tau) theta^-, outside autograd."""
     torch._foreach_lerp_(target_params, params, tau)
 
 
@@ -194,11 +153,12 @@ class ReplayBuffer:
 
     def __init__(self, obs_dim: int, act_dim: int, capacity: int, device):
         self.capacity, self.size, self.pos, self.device = capacity, 0, 0, device
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.actions = np.zeros((capacity, act_dim), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.terminations = np.zeros(capacity, dtype=np.float32)
+        widths = {"obs": obs_dim, "actions": act_dim, "next_obs": obs_dim}
+        try:
+            for key in self.KEYS:
+                setattr(self, key, np.zeros((capacity, widths[key]) if key in widths else capacity, dtype=np.float32))
+        except MemoryError:
+            raise InputError(f"--buffer-size {capacity}: the replay buffer does not fit in memory") from None
         self.views = {key: torch.from_numpy(getattr(self, key)) for key in self.KEYS}
 
     def add(self, obs, action, next_obs, reward, terminated):
@@ -226,6 +186,9 @@ class ReplayBuffer:
             getattr(self, key)[: self.size] = state[key].numpy()
 
 
+# The update (§3)
+
+
 @torch.no_grad()
 def explore(actor, obs, exploration_std, action_low, action_high):
     """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped to the bounds."""
@@ -233,248 +196,135 @@ def explore(actor, obs, exploration_std, action_low, action_high):
     return (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
 
 
+def smoothed(next_actions, args, action_scale, action_low, action_high):
+    """a~' = clip(a' + clip(N(0, sigma_target), -c, c) scale): TD3's target policy smoothing."""
+    smoothing = (torch.randn_like(next_actions) * args.target_noise).clamp(-args.noise_clip, args.noise_clip) * action_scale
+    return (next_actions + smoothing).clamp(action_low, action_high)
+
+
+def critic_loss(q_values, target_q):
+    """sum_j MSE(Q_j(s, a), y) over the twin critics' (2, B) values."""
+    return (q_values - target_q).pow(2).mean(1).sum()
+
+
+def update(batch, actor, qf, qf_target, optimizers, alpha, log_alpha, args, actor_step: bool, action_low, action_high):
+    """Steps 2, 6-8 on one replay batch: the critics' TD step, and on actor steps the actor, alpha and the
+    targets. Returns the values to log."""
+    actor_optimizer, q_optimizer = optimizers
+    obs, actions, next_obs, rewards, terminations = batch
+    with torch.no_grad():
+        next_actions, next_log_prob = actor(next_obs)
+        # 6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
+        next_actions = smoothed(next_actions, args, actor.action_scale, action_low, action_high)
+        next_q = qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
+        target_q = rewards + args.gamma * (1.0 - terminations) * next_q
+
+    # 7. critic loss
+    q_values = qf(obs, actions)
+    qf_loss = critic_loss(q_values, target_q)
+    q_optimizer.zero_grad(set_to_none=True)
+    qf_loss.backward()
+    q_optimizer.step()
+    logs = {"losses/qf_loss": qf_loss, "losses/qf_values": q_values.mean()}
+
+    # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
+    if actor_step:
+        qf.requires_grad_(False)
+        pi_actions, log_prob = actor(obs)
+        actor_loss = (alpha * log_prob - qf(obs, pi_actions).min(0).values).mean()
+        loss = actor_loss
+        if args.autotune:  # SAC's alpha loss: -log alpha (log pi + target entropy -|A|)
+            loss = loss - log_alpha * (log_prob.detach().mean() - actions.shape[1])
+        actor_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        actor_optimizer.step()
+        qf.requires_grad_(True)
+        soft_update(list(qf_target.parameters()), list(qf.parameters()), args.tau)  # theta^- <- tau theta + (1 - tau) theta^-
+        logs["losses/actor_loss"] = actor_loss
+    return logs
+
+
 def main(args: Args):
     """Train; returns the actor and the training wall time in seconds, summed over resumed segments."""
-    args, checkpoint = experiment.load_checkpoint(args, SCRIPT, CHECKPOINT_FORMAT, RESUME_OVERRIDES) if args.resume else (args, None)
-    check_args(args)
-    video_folder = experiment.check_video(args.env_id, args.capture_video)  # before the env: MuJoCo picks its GL backend once
+    args, checkpoint = experiment.prepare(args, SCRIPT, CHECKPOINT_FORMAT, check_args)
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    run_dir, run_name, writer = experiment.open_run(args, checkpoint)
-    video_folder = video_folder and os.path.join(run_dir, "videos")
-    checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
-    device = experiment.seed_and_pick_device(args.seed, args.torch_threads, args.cuda)
-    env.action_space.seed(args.seed)
+    run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, status=lambda: f"alpha {float(alpha):.4f}",
+                         extra_state=lambda: {"log_alpha": log_alpha.detach()})
+    device = run.device
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
 
-    # networks (§2), and log alpha, a second parameter group of the actor's optimizer when autotuned
+    # networks (§2), and alpha: fixed, or with --autotune a second parameter group of the actor's optimizer
     actor = Actor(env, args.hidden_dim).to(device)
     qf = TwinCritic(env, args.hidden_dim).to(device)
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
     qf_target.load_state_dict(qf.state_dict())
     qf_target.requires_grad_(False)
-    target_entropy = -float(act_dim)  # -|A|
-    log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
+    log_alpha = torch.tensor(math.log(args.alpha) if args.alpha > 0 else 0.0, device=device, requires_grad=args.autotune)
     fused = device.type in ("cpu", "cuda")
-    q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
     actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *([{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else [])],
-                                       lr=args.policy_lr, fused=fused)  # fmt: skip
-    try:
-        rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
-    except MemoryError:
-        raise InputError(f"--buffer-size {args.buffer_size}: the replay buffer does not fit in memory") from None
-
-    # hot-loop constants, read once
-    gamma, tau, batch_size, autotune = args.gamma, args.tau, args.batch_size, args.autotune
-    policy_frequency, learning_starts = args.policy_frequency, args.learning_starts
-    exploration_std = args.exploration_noise * actor.action_scale
-    target_std, noise_clip, action_scale = args.target_noise, args.noise_clip, actor.action_scale
-    q_params, q_target_params = list(qf.parameters()), list(qf_target.parameters())
-    eval_every = args.eval_every
-
+                                       lr=args.policy_lr, fused=fused)
+    q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
+    rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer}
-    state = {"global_step": 0, "episode": 0, "reseeds": 0, "training_returns": [], "train_time_s": 0.0}
-    if checkpoint is not None:
-        for key, module in networks.items():
-            module.load_state_dict(checkpoint[key])
-        with torch.no_grad():
-            log_alpha.copy_(checkpoint["log_alpha"])
-        rb.load_state_dict(checkpoint["replay_buffer"])
-        state = {key: checkpoint[key] for key in state}
-        experiment.restore_rng_state(checkpoint["rng"], env, args.seed)
-    global_step, training_returns, segment_start = state["global_step"], state["training_returns"], time.time()
-    alpha = log_alpha.detach().exp()
-    logs = RunLogs(run_dir, ["episode", "global_step", "return", "length"], checkpoint, with_evals=eval_every > 0)
-    guard = NaNGuard(device, checkpoint_path)
-    tape = experiment.EpisodeTape(checkpoint and checkpoint.get("episode_tape"))
-    actor_loss = torch.zeros((), device=device)
+    run.restore(networks, rb, tensors={"log_alpha": log_alpha})
+    alpha = log_alpha.detach().exp() if args.autotune else args.alpha
+    exploration_std = args.exploration_noise * actor.action_scale
 
     def test_policy(obs):
         """a = tanh(mean(s)) for the test protocol."""
         with torch.no_grad():
             return actor.deterministic(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
 
-    def save_checkpoint():
-        guard.check(global_step, **{f"{key} weights": torch.cat([p.reshape(-1) for p in networks[key].parameters()]) for key in ("actor", "qf")})
-        logs.flush()
-        writer.flush()
-        save_torch({"format": CHECKPOINT_FORMAT, "script": SCRIPT, "args": asdict(args), **{key: m.state_dict() for key, m in networks.items()},
-                    "log_alpha": log_alpha.detach(), "replay_buffer": rb.state_dict(), **state, "global_step": global_step,
-                    "train_time_s": state["train_time_s"] + time.time() - segment_start, "rng": experiment.rng_state(env),
-                    "episode_tape": tape.state_dict(), "obs": obs}, checkpoint_path)  # fmt: skip
-        guard.last_good_step = global_step
-
-    def reset_env():
-        """Reseed protocol: every reseed_every episodes the env restarts from the next seed of its reseed stream."""
-        if state["episode"] == 0:
-            return tape.reset(env, args.seed)
-        if state["episode"] % args.reseed_every == 0:
-            state["reseeds"] += 1
-            return tape.reset(env, derived_seeds(args.seed, "reseed", state["reseeds"])[-1])
-        return tape.reset(env)
-
-    def done_training():
-        return state["episode"] >= args.total_episodes if args.total_episodes > 0 else global_step >= args.total_timesteps
-
-    experiment.catch_stop_signals()
-    last_checkpoint_step = guard.last_good_step = global_step
-    console = Progress(args.total_timesteps if args.total_episodes == 0 else 0, global_step, f"[{args.env_id} seed {args.seed}] ")
-    log_step, log_time = global_step, time.time()
-    obs = tape.replay(env, checkpoint["obs"]) if tape.start is not None else reset_env()  # a mid-episode checkpoint goes on
-    while not done_training():
-        # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
-        action = env.action_space.sample() if global_step < learning_starts else explore(actor, obs, exploration_std, action_low, action_high)
+    obs = run.start()
+    for global_step in run.steps():
+        # 1. rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
+        if global_step <= args.learning_starts:
+            action = env.action_space.sample()
+        else:
+            action = explore(actor, obs, exploration_std, action_low, action_high)
         next_obs, reward, terminated, truncated, info = env.step(action)
-        tape.record(action)
-        global_step += 1
+        run.record(action)
         # s' is the true last observation (we reset by hand, so nothing crosses an episode boundary), and only
         # a termination (not a truncation) cuts the bootstrap
         rb.add(obs, action, next_obs, reward, terminated)
         obs = next_obs
 
-        if global_step > learning_starts:
-            # 2. a replay batch, and the actor's sample at s'
-            b_obs, b_actions, b_next_obs, b_rewards, b_terminations = rb.sample(batch_size)
-            with torch.no_grad():
-                next_actions, next_log_prob = actor(b_next_obs)
-                # 6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
-                smoothing = (torch.randn_like(next_actions) * target_std).clamp(-noise_clip, noise_clip) * action_scale
-                next_actions = (next_actions + smoothing).clamp(action_low, action_high)
-                next_q = qf_target(b_next_obs, next_actions).min(0).values - alpha * next_log_prob
-                target_q = b_rewards + gamma * (1.0 - b_terminations) * next_q
-
-            # 7. critic loss: sum_j MSE(Q_j(s, a), y)
-            q_values = qf(b_obs, b_actions)
-            qf_loss = (q_values - target_q).pow(2).mean(1).sum()
-            q_optimizer.zero_grad(set_to_none=True)
-            qf_loss.backward()
-            q_optimizer.step()
-
-            # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
-            if global_step % policy_frequency == 0:
-                qf.requires_grad_(False)
-                pi_actions, log_prob = actor(b_obs)
-                actor_loss = (alpha * log_prob - qf(b_obs, pi_actions).min(0).values).mean()
-                loss = actor_loss
-                if autotune:  # SAC's alpha loss: -log alpha (log pi + target entropy)
-                    loss = loss - log_alpha * (log_prob.detach().mean() + target_entropy)
-                actor_optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                actor_optimizer.step()
-                qf.requires_grad_(True)
+        if global_step > args.learning_starts:
+            # 2. a replay batch; 6-8. the update
+            actor_step = global_step % args.policy_frequency == 0
+            losses = update(rb.sample(args.batch_size), actor, qf, qf_target, (actor_optimizer, q_optimizer), alpha, log_alpha,
+                            args, actor_step, action_low, action_high)
+            if actor_step and args.autotune:
                 alpha = log_alpha.detach().exp()
-                soft_update(q_target_params, q_params, tau)  # theta^- <- tau theta + (1 - tau) theta^-
-            guard.watch(global_step, **{"losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss})
+            run.watch(losses, **{"losses/alpha": alpha})
 
-            if global_step % 100 == 0:
-                guard.check()
-                sps, log_step, log_time = int((global_step - log_step) / (time.time() - log_time)), global_step, time.time()
-                log_update(writer, global_step, sps, qf_loss, q_values, actor_loss, alpha)
-
-        if eval_every and global_step % eval_every == 0:  # periodic test; the training RNG is not touched
-            log_test(writer, logs, global_step, evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
-                                                                 video_folder=video_folder, video_prefix=f"step{global_step}", stream=args.test_stream))
-
+        run.periodic_test(test_policy)
         if terminated or truncated:
-            tape.end()
-            state["episode"] += 1
-            episode_return, episode_length = log_episode(writer, info, global_step, training_returns)
-            logs.episode([state["episode"], global_step, episode_return, episode_length])
-            if global_step - last_checkpoint_step >= args.checkpoint_every:
-                save_checkpoint()
-                last_checkpoint_step = global_step
-            obs = reset_env()
-        if experiment.stop_requested():  # at once: the episode in flight is on the tape, so any step resumes exactly
-            save_checkpoint()
-            raise experiment.stopped(global_step, run_dir)
+            obs = run.end_episode(info)
+        run.after_step(obs)
 
-        if console.due():
-            last = f"{training_returns[-1]:.1f}" if training_returns else "-"
-            console(global_step, f"{state['episode']} episodes | last return {last} | alpha {alpha.item():.4f}")
-
-    if global_step != last_checkpoint_step or checkpoint is None:
-        save_checkpoint()  # the final state: a larger --total-timesteps continues it, a stop during evaluation resumes to it
-    if experiment.stop_requested():  # asked for as the budget ran out: never dropped
-        raise experiment.stopped(global_step, run_dir)
-    experiment.catch_stop_signals(False)
-    console.close()
-    logs.close()
-    env.close()
-    save_torch({"actor": actor.state_dict(), "qf": qf.state_dict(), "args": asdict(args)}, os.path.join(run_dir, "model.pt"), "the model")
-
-    # evaluation: the shared test protocol of evaluate.py, on the environment's return
-    if args.eval_episodes > 0:
-        returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, stream=args.test_stream, video_folder=video_folder, video_prefix="final")
-        report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, "mean_return": float(np.mean(returns)),
-                  "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns), "returns": [float(r) for r in returns],
-                  "convergence_episode": evaluate.convergence_episode(training_returns)}  # fmt: skip
-        write_json_atomic(os.path.join(run_dir, "eval.json"), report)
-        writer.add_scalar("final/mean_return", report["mean_return"], global_step)  # the final test: keys of its own
-        print(f"test: mean return {report['mean_return']:.1f} | reward SD {report['reward_sd']:.1f} | {len(returns)} episodes", flush=True)
-    writer.close()
-    print(f"run folder: {run_dir}", flush=True)
-    return actor, state["train_time_s"] + time.time() - segment_start
+    train_time_s = run.finish(obs, {"actor": actor.state_dict(), "qf": qf.state_dict()}, test_policy)
+    return actor, train_time_s
 
 
-# ---------------------------------------------------------------------------------------------------
-# Logging and input checks: not the method
-# ---------------------------------------------------------------------------------------------------
-
-
-def log_episode(writer, info, step, training_returns) -> tuple[float, int]:
-    """A finished episode's environment return (monitoring only) and length, into the scalars and the list."""
-    episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
-    training_returns.append(episode_return)
-    writer.add_scalar("charts/episodic_return", episode_return, step)
-    writer.add_scalar("charts/episodic_length", episode_length, step)
-    return episode_return, episode_length
-
-
-def log_update(writer, step, sps, qf_loss, q_values, actor_loss, alpha) -> None:
-    writer.add_scalar("charts/SPS", sps, step)
-    writer.add_scalar("losses/qf_loss", qf_loss.item(), step)
-    writer.add_scalar("losses/qf_values", q_values.mean().item(), step)
-    writer.add_scalar("losses/actor_loss", actor_loss.item(), step)
-    writer.add_scalar("losses/alpha", alpha.item(), step)
-
-
-def log_test(writer, logs, step, returns) -> None:
-    """A periodic test into evals.csv (no expert here: P_E and the normalised return are empty), the scalars and the console."""
-    mean_return, sd = float(np.mean(returns)), evaluate.reward_sd(returns)
-    logs.test([step, mean_return, sd, "", "", ""])
-    writer.add_scalar("eval/mean_return", mean_return, step)
-    writer.add_scalar("eval/reward_sd", sd, step)
-    print(f"test at step {step}: mean return {mean_return:.1f} | reward SD {sd:.1f} | {len(returns)} episodes", flush=True)
-
-
-RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes", "checkpoint_every",
-                    "torch_threads", "cuda", "track", "wandb_project_name", "wandb_entity", "capture_video")  # fmt: skip
-
-
-def check_args(args: Args) -> None:
-    """One-line errors for invalid settings, before anything is built."""
-    experiment.check([
-        (0 < args.alpha < math.inf, "--alpha must be finite and > 0"),
-        (args.seed >= 0, "--seed must be >= 0"),
+def check_args(args: Args) -> list[tuple[bool, str]]:
+    """One-line errors for invalid settings, before anything is built: (ok, message) pairs."""
+    return [
+        (0 <= args.alpha < math.inf and (args.alpha > 0 or not args.autotune),
+         "--alpha must be finite and >= 0 (> 0 with --autotune)"),
         (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr)), "--policy-lr and --q-lr must be finite and > 0"),
         (args.hidden_dim >= 1, "--hidden-dim must be >= 1"),
         (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
          "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
-        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
-        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
         (args.batch_size >= 1, "--batch-size must be >= 1"),
         (args.buffer_size >= 1, "--buffer-size must be >= 1"),
         (args.learning_starts >= 0, "--learning-starts must be >= 0"),
         (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
-        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
-        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
-        (args.eval_every >= 0, "--eval-every must be >= 0"),
-        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
-        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
         (0 < args.tau <= 1, "--tau must be in (0, 1]"),
         (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
-    ])  # fmt: skip
+    ]
 
 
 if __name__ == "__main__":

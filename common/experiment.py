@@ -16,14 +16,16 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict, fields
-from typing import Optional
+from dataclasses import asdict, dataclass, fields
+from typing import Literal, Optional
 
 import numpy as np
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from common.files import InputError, atomic_write, fail, write_json_atomic
+import evaluate
+from common.envs import derived_seeds
+from common.files import InputError, atomic_write, fail, save_torch, write_json_atomic
 
 
 class Interrupted(Exception):
@@ -367,7 +369,7 @@ class RunLogs:
     """episodes.csv (one row per training episode) and evals.csv (one row per periodic test). A
     resumed run keeps the rows up to its checkpoint and appends after them."""
 
-    def __init__(self, run_dir: str, episode_header: list[str], checkpoint: Optional[dict], with_evals: bool = True):
+    def __init__(self, run_dir: str, episode_header: list[str], checkpoint: Optional[dict]):
         episodes_path, evals_path = os.path.join(run_dir, "episodes.csv"), os.path.join(run_dir, "evals.csv")
         episode_rows, eval_rows = [episode_header], [EVALS_HEADER]
         if checkpoint is not None:
@@ -377,10 +379,8 @@ class RunLogs:
                 raise InputError(f"--resume {run_dir}: episodes.csv lacks rows of the checkpoint's {episode} episodes; the run cannot continue it")
             eval_rows += [row for row in _read_rows(evals_path)[1:] if row[:1] and row[0].isdigit() and int(row[0]) <= step]
         self.episode_file, self.episodes = _rewrite(episodes_path, episode_rows)
-        self.files, self.evals = [self.episode_file], None
-        if with_evals:
-            self.eval_file, self.evals = _rewrite(evals_path, eval_rows)
-            self.files.append(self.eval_file)
+        self.eval_file, self.evals = _rewrite(evals_path, eval_rows)
+        self.files = [self.episode_file, self.eval_file]
 
     def episode(self, row: list) -> None:
         self.episodes.writerow(row)
@@ -411,8 +411,10 @@ class NaNGuard:
 
     def watch(self, step: int, **quantities) -> None:
         if self.names is None:
-            self.names = list(quantities)
-            self.bad = torch.zeros(len(self.names), dtype=torch.bool, device=self.device)
+            self.names, self.bad = [], torch.zeros(0, dtype=torch.bool, device=self.device)
+        if len(quantities) != len(self.names):  # a quantity that joins later (the actor's loss at its first update)
+            self.names += list(quantities)[len(self.names):]
+            self.bad = torch.cat([self.bad, torch.zeros(len(self.names) - len(self.bad), dtype=torch.bool, device=self.device)])
         finite = torch.isfinite(torch.stack([q.detach().sum() for q in quantities.values()]))
         fresh = (self.first_bad_step < 0) & ~finite.all()  # the first non-finite step only
         self.first_bad_step = torch.where(fresh, step, self.first_bad_step)
@@ -472,3 +474,283 @@ class Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+# one training run, behind a few calls
+
+
+@dataclass
+class RunArgs:
+    """The flags of a run that are not the method: which run, how long, its tests, where it is logged, and
+    how it survives a stop. Each script's Args adds the method's flags to these."""
+
+    exp_name: str = "run"
+    """the name of this experiment"""
+    env_id: str = "Hopper-v5"
+    """the id of the environment"""
+    seed: int = 1
+    """seed of the experiment"""
+    run_dir: Optional[str] = None
+    """the run folder (default: runs/<run_name>)"""
+    total_timesteps: int = 1_000_000
+    """total environment steps"""
+    total_episodes: int = 0
+    """stop after this many episodes instead (0: unused; the paper trains 2000)"""
+    reseed_every: int = 10
+    """reset the environment with a new seed every this many episodes (paper section III-A)"""
+    eval_episodes: int = 100
+    """deterministic test episodes at the end (0: skip)"""
+    eval_every: int = 50_000
+    """also test the deterministic actor every this many steps (0: never), into evals.csv and eval/* scalars"""
+    eval_every_episodes: int = 20
+    """episodes of each periodic test: the first of the test protocol's seeds"""
+    test_stream: Literal["test", "validation"] = "test"
+    """the seed stream of the test episodes: test (reported results), or validation (choosing defaults)"""
+    torch_threads: int = 0
+    """torch threads (0: torch's own; sweeps use 1 per worker)"""
+    cuda: bool = True
+    """use a GPU when one is present"""
+    track: bool = False
+    """send the run to Weights & Biases (the tensorboard scalars, synced, and the config), as CleanRL does"""
+    wandb_project_name: str = "adaptive-td3-sac-gail"
+    """the W&B project"""
+    wandb_entity: Optional[str] = None
+    """the W&B entity (team); unset: your default"""
+    capture_video: bool = False
+    """record the first episode of each test into runs/<run_name>/videos/ (headless: MUJOCO_GL=egl unless set)"""
+    checkpoint_every: int = 50_000
+    """save a resumable checkpoint every this many steps (at the next episode end), and on SIGINT/SIGTERM"""
+    resume: Optional[str] = None
+    """continue the run in this folder (runs/<run_name>) with the settings it was started with"""
+
+
+# the flags a resumed run may change: its schedule and where it runs, never a learning setting
+RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes",
+                    "checkpoint_every", "torch_threads", "cuda", "track", "wandb_project_name", "wandb_entity",
+                    "capture_video")
+
+
+def run_checks(args: RunArgs) -> list[tuple[bool, str]]:
+    return [
+        (args.seed >= 0, "--seed must be >= 0"),
+        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
+        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
+        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
+        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
+        (args.eval_every >= 0, "--eval-every must be >= 0"),
+        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
+        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
+    ]
+
+
+def prepare(args, script: str, checkpoint_format: int, method_checks):
+    """The run's settings (a resumed run's own, with only RESUME_OVERRIDES changed), checked before anything is
+    built (`method_checks(args)`: the script's (ok, message) pairs), and the video renderer checked before the
+    env, since MuJoCo picks its GL backend once. Returns (args, checkpoint), checkpoint None for a new run."""
+    args, checkpoint = load_checkpoint(args, script, checkpoint_format, RESUME_OVERRIDES) if args.resume else (args, None)
+    check(run_checks(args) + method_checks(args))
+    check_video(args.env_id, args.capture_video)
+    return args, checkpoint
+
+
+class Run:
+    """What an off-policy training loop needs besides the method: the run folder, its tensorboard writer and
+    csv logs, the seeds and the device, the reseed protocol, the NaN guard, the progress line, periodic and
+    final tests, clean stops, and checkpoints that a resume continues exactly (the episode in flight included).
+
+        run = Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env)     # seeds, picks run.device
+        ...build the networks on run.device...
+        run.restore(networks, rb)                                       # from the checkpoint, if any
+        obs = run.start()
+        for global_step in run.steps():
+            ...act, env.step, run.record(action), store, update, run.watch(losses)...
+            run.periodic_test(test_policy)
+            if terminated or truncated:
+                obs = run.end_episode(info)
+            run.after_step(obs)
+        run.finish(obs, model, test_policy)
+    """
+
+    def __init__(self, args, script: str, checkpoint_format: int, checkpoint: Optional[dict], env,
+                 columns: tuple[str, ...] = (), status=None, extra_state=None):
+        self.args, self.script, self.format, self.checkpoint, self.env = args, script, checkpoint_format, checkpoint, env
+        self.status = status or (lambda: "")  # the script's own part of the progress line
+        self.extra_state = extra_state or (lambda: {})  # the script's own part of a checkpoint (w, log alpha)
+        self.dir, self.name, self.writer = open_run(args, checkpoint)
+        self.checkpoint_path = os.path.join(self.dir, "checkpoint.pt")
+        self.videos = os.path.join(self.dir, "videos") if args.capture_video else None
+        self.device = seed_and_pick_device(args.seed, args.torch_threads, args.cuda)
+        env.action_space.seed(args.seed)
+        self.columns = ["episode", "global_step", "return", "length", *columns]
+        self.global_step = self.episode = self.reseeds = 0
+        self.training_returns, self.train_time_s, self.losses = [], 0.0, {}
+
+    def restore(self, networks: dict, replay_buffer, tensors: Optional[dict] = None) -> dict:
+        """Load the networks, optimizers, buffer, counters and every RNG stream from the checkpoint; returns
+        the checkpoint (empty for a new run) for the script's own state."""
+        self.networks, self.replay_buffer, self.tensors = networks, replay_buffer, tensors or {}
+        saved = self.checkpoint or {}
+        if saved:
+            for key, module in networks.items():
+                module.load_state_dict(saved[key])
+            with torch.no_grad():
+                for key, tensor in self.tensors.items():
+                    tensor.copy_(saved[key])
+            replay_buffer.load_state_dict(saved["replay_buffer"])
+            self.global_step, self.episode, self.reseeds = saved["global_step"], saved["episode"], saved["reseeds"]
+            self.training_returns, self.train_time_s = saved["training_returns"], saved["train_time_s"]
+            restore_rng_state(saved["rng"], self.env, self.args.seed)
+        self.logs = RunLogs(self.dir, self.columns, self.checkpoint)
+        self.guard = NaNGuard(self.device, self.checkpoint_path)
+        self.tape = EpisodeTape(saved.get("episode_tape"))
+        return saved
+
+    def start(self):
+        """Catch stops, and the first observation: the saved episode replayed, or a fresh reset."""
+        catch_stop_signals()
+        self.segment_start = time.time()
+        self.last_checkpoint_step = self.guard.last_good_step = self.global_step
+        total = self.args.total_timesteps if self.args.total_episodes == 0 else 0
+        self.console = Progress(total, self.global_step, f"[{self.args.env_id} seed {self.args.seed}] ")
+        self.log_step, self.log_time = self.global_step, time.time()
+        if self.tape.start is not None:  # a checkpoint saved mid-episode goes on with that episode
+            return self.tape.replay(self.env, self.checkpoint["obs"])
+        return self.reset()
+
+    def steps(self):
+        """global_step = 1, 2, ... up to --total-timesteps, or until --total-episodes have ended."""
+        args = self.args
+        while not (self.episode >= args.total_episodes if args.total_episodes > 0 else self.global_step >= args.total_timesteps):
+            self.global_step += 1
+            yield self.global_step
+
+    def reset(self):
+        """The reseed protocol: every reseed_every episodes the env restarts from the next seed of its stream."""
+        if self.episode == 0:
+            return self.tape.reset(self.env, self.args.seed)
+        if self.episode % self.args.reseed_every == 0:
+            self.reseeds += 1
+            return self.tape.reset(self.env, derived_seeds(self.args.seed, "reseed", self.reseeds)[-1])
+        return self.tape.reset(self.env)
+
+    def record(self, action) -> None:
+        self.tape.record(action)
+
+    def watch(self, new_losses: dict, **scalars) -> None:
+        """The NaN guard on the update's values at every step (no device sync), and every 100 steps a check and
+        the values, `scalars` and SPS into tensorboard."""
+        step, losses = self.global_step, self.losses  # a value an update leaves out (the delayed actor's) keeps its last
+        losses.update(new_losses)
+        self.guard.watch(step, **losses)
+        if step % 100 == 0:
+            self.guard.check()
+            sps, self.log_step, self.log_time = int((step - self.log_step) / (time.time() - self.log_time)), step, time.time()
+            self.writer.add_scalar("charts/SPS", sps, step)
+            for key, value in {**losses, **scalars}.items():
+                self.writer.add_scalar(key, float(value), step)
+
+    def log(self, scalars: dict) -> None:
+        """Scalars into tensorboard at the current step."""
+        for key, value in scalars.items():
+            self.writer.add_scalar(key, value, self.global_step)
+
+    def test(self, policy, episodes: int, prefix: str):
+        """The test protocol of evaluate.py: deterministic episodes on the run's test (or validation) seeds."""
+        return evaluate.run_test_episodes(policy, self.args.env_id, self.args.seed, episodes, stream=self.args.test_stream,
+                                          video_folder=self.videos, video_prefix=prefix)
+
+    def periodic_test(self, policy, expert_mean_return: Optional[float] = None, exploration_weight="") -> None:
+        """Every --eval-every steps, a test into evals.csv, the eval/* scalars and the console; the training RNG
+        is not touched. P_E and the normalised return need the expert's R_e; w is the GAIL scripts'."""
+        step = self.global_step
+        if not self.args.eval_every or step % self.args.eval_every:
+            return
+        returns = self.test(policy, self.args.eval_every_episodes, f"step{step}")
+        if expert_mean_return is None:
+            report = {"mean_return": float(np.mean(returns)), "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns)}
+        else:
+            report = evaluate.test_report(returns, expert_mean_return)
+        keys = [key for key in EVALS_HEADER[1:-1] if key in report]
+        self.logs.test([step, *(report.get(key, "") for key in EVALS_HEADER[1:-1]), exploration_weight])
+        for key in keys:
+            self.writer.add_scalar(f"eval/{key}", report[key], step)
+        print(f"test at step {step}: {describe(report)}", flush=True)
+
+    def end_episode(self, info, *columns):
+        """Log the episode (its environment return is for monitoring only), checkpoint when due, reset."""
+        self.tape.end()
+        self.episode += 1
+        episode_return, episode_length = float(info["episode"]["r"]), int(info["episode"]["l"])
+        self.training_returns.append(episode_return)
+        self.writer.add_scalar("charts/episodic_return", episode_return, self.global_step)
+        self.writer.add_scalar("charts/episodic_length", episode_length, self.global_step)
+        self.logs.episode([self.episode, self.global_step, episode_return, episode_length, *columns])
+        if self.global_step - self.last_checkpoint_step >= self.args.checkpoint_every:
+            self.save(None)
+            self.last_checkpoint_step = self.global_step
+        return self.reset()
+
+    def after_step(self, obs) -> None:
+        """A stop asked for is taken at once (the episode in flight is on the tape); the progress line when due."""
+        if stop_requested():
+            self.save(obs)
+            raise stopped(self.global_step, self.dir)
+        if self.console.due():
+            last = f"{self.training_returns[-1]:.1f}" if self.training_returns else "-"
+            self.console(self.global_step, f"{self.episode} episodes | last return {last} | {self.status()}")
+
+    def save(self, obs) -> None:
+        """The checkpoint: everything a resume needs to continue exactly, after a check that no weight is NaN."""
+        modules = {key: m for key, m in self.networks.items() if isinstance(m, torch.nn.Module) and "target" not in key}
+        self.guard.check(self.global_step, **{f"{key} weights": torch.cat([p.reshape(-1) for p in m.parameters()])
+                                              for key, m in modules.items()})
+        self.logs.flush()
+        self.writer.flush()
+        save_torch({"format": self.format, "script": self.script, "args": asdict(self.args),
+                    **{key: m.state_dict() for key, m in self.networks.items()},
+                    **{key: t.detach() for key, t in self.tensors.items()}, **self.extra_state(),
+                    "replay_buffer": self.replay_buffer.state_dict(), "global_step": self.global_step,
+                    "episode": self.episode, "reseeds": self.reseeds, "training_returns": self.training_returns,
+                    "train_time_s": self.train_time(), "rng": rng_state(self.env), "episode_tape": self.tape.state_dict(),
+                    "obs": obs}, self.checkpoint_path)
+        self.guard.last_good_step = self.global_step
+
+    def train_time(self) -> float:
+        """Training wall time in seconds, summed over the resumed segments."""
+        return self.train_time_s + time.time() - self.segment_start
+
+    def finish(self, obs, model: dict, policy, report=None) -> float:
+        """The final checkpoint (a larger --total-timesteps continues it), model.pt, and the final test into
+        eval.json, with `report(returns)` the script's numbers. Returns the training wall time."""
+        if self.global_step != self.last_checkpoint_step or self.checkpoint is None:
+            self.save(obs)
+        if stop_requested():  # asked for as the budget ran out: never dropped
+            raise stopped(self.global_step, self.dir)
+        train_time_s = self.train_time()
+        catch_stop_signals(False)
+        self.console.close()
+        self.logs.close()
+        self.env.close()
+        save_torch({**model, "args": asdict(self.args)}, os.path.join(self.dir, "model.pt"), "the model")
+        if self.args.eval_episodes > 0:
+            returns = self.test(policy, self.args.eval_episodes, "final")
+            numbers = report(returns) if report else {"mean_return": float(np.mean(returns)),
+                                                      "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns)}
+            result = {"env_id": self.args.env_id, "seed": self.args.seed, "run_name": self.name, **numbers,
+                      "returns": [float(r) for r in returns], "train_time_s": train_time_s,
+                      "convergence_episode": evaluate.convergence_episode(self.training_returns)}
+            write_json_atomic(os.path.join(self.dir, "eval.json"), result)
+            for key in ("expert_surpassing_rate", "mean_return"):  # the final test: keys of its own
+                if key in result:
+                    self.writer.add_scalar(f"final/{key}", result[key], self.global_step)
+            print(f"test: {describe(result)}", flush=True)
+        self.writer.close()
+        print(f"run folder: {self.dir}", flush=True)
+        return train_time_s
+
+
+def describe(report: dict) -> str:
+    """A test's numbers in one line: P_E and the normalised return where there is an expert."""
+    if "expert_surpassing_rate" in report:
+        return evaluate.format_report(report)
+    return f"mean return {report['mean_return']:.1f} | reward SD {report['reward_sd']:.1f} | {report['episodes']} episodes"
