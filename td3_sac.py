@@ -83,7 +83,8 @@ class Actor(nn.Module):
     def __init__(self, env, hidden_dim: int):
         super().__init__()
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU())
+        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(),
+                                   nn.Linear(hidden_dim, hidden_dim), nn.ReLU())
         self.mean = nn.Linear(hidden_dim, act_dim)
         self.log_std = nn.Linear(hidden_dim, act_dim)
         high, low = env.action_space.high, env.action_space.low
@@ -176,11 +177,13 @@ class ReplayBuffer:
 
     def state_dict(self):
         n = self.size  # the filled part only; pos tells where writing continues
-        return {"size": n, "pos": self.pos, **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
+        return {"size": n, "pos": self.pos,
+                **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
 
     def load_state_dict(self, state):
         if state["size"] > self.capacity:
-            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, more than --buffer-size {self.capacity}")
+            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, "
+                             f"more than --buffer-size {self.capacity}")
         self.size, self.pos = state["size"], state["pos"] % self.capacity
         for key in self.KEYS:
             getattr(self, key)[: self.size] = state[key].numpy()
@@ -191,15 +194,15 @@ class ReplayBuffer:
 
 @torch.no_grad()
 def explore(actor, obs, exploration_std, action_low, action_high):
-    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped to the bounds."""
+    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped."""
     action = actor(torch.as_tensor(obs, dtype=torch.float32, device=action_low.device))[0]
     return (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
 
 
 def smoothed(next_actions, args, action_scale, action_low, action_high):
     """a~' = clip(a' + clip(N(0, sigma_target), -c, c) scale): TD3's target policy smoothing."""
-    smoothing = (torch.randn_like(next_actions) * args.target_noise).clamp(-args.noise_clip, args.noise_clip) * action_scale
-    return (next_actions + smoothing).clamp(action_low, action_high)
+    noise = (torch.randn_like(next_actions) * args.target_noise).clamp(-args.noise_clip, args.noise_clip)
+    return (next_actions + noise * action_scale).clamp(action_low, action_high)
 
 
 def critic_loss(q_values, target_q):
@@ -207,17 +210,22 @@ def critic_loss(q_values, target_q):
     return (q_values - target_q).pow(2).mean(1).sum()
 
 
+def critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha, gamma):
+    """6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a~'|s'))."""
+    next_q = qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
+    return rewards + gamma * (1.0 - terminations) * next_q
+
+
 def update(batch, actor, qf, qf_target, optimizers, alpha, log_alpha, args, actor_step: bool, action_low, action_high):
-    """Steps 2, 6-8 on one replay batch: the critics' TD step, and on actor steps the actor, alpha and the
+    """The update (§3) on one replay batch: the critics' TD step, and on actor steps the actor, alpha and the
     targets. Returns the values to log."""
     actor_optimizer, q_optimizer = optimizers
     obs, actions, next_obs, rewards, terminations = batch
     with torch.no_grad():
         next_actions, next_log_prob = actor(next_obs)
-        # 6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a'|s')), a~' TD3-smoothed
         next_actions = smoothed(next_actions, args, actor.action_scale, action_low, action_high)
-        next_q = qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
-        target_q = rewards + args.gamma * (1.0 - terminations) * next_q
+        target_q = critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha,
+                                 args.gamma)
 
     # 7. critic loss
     q_values = qf(obs, actions)
@@ -239,7 +247,7 @@ def update(batch, actor, qf, qf_target, optimizers, alpha, log_alpha, args, acto
         loss.backward()
         actor_optimizer.step()
         qf.requires_grad_(True)
-        soft_update(list(qf_target.parameters()), list(qf.parameters()), args.tau)  # theta^- <- tau theta + (1 - tau) theta^-
+        soft_update(list(qf_target.parameters()), list(qf.parameters()), args.tau)
         logs["losses/actor_loss"] = actor_loss
     return logs
 
@@ -261,13 +269,15 @@ def main(args: Args):
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
     qf_target.load_state_dict(qf.state_dict())
     qf_target.requires_grad_(False)
-    log_alpha = torch.tensor(math.log(args.alpha) if args.alpha > 0 else 0.0, device=device, requires_grad=args.autotune)
+    log_alpha = torch.tensor(math.log(args.alpha) if args.alpha > 0 else 0.0, device=device,
+                             requires_grad=args.autotune)
     fused = device.type in ("cpu", "cuda")
-    actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *([{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else [])],
-                                       lr=args.policy_lr, fused=fused)
+    alpha_group = [{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else []
+    actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *alpha_group], lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
     rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
-    networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer}
+    networks = {"actor": actor, "qf": qf, "qf_target": qf_target,
+                "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer}
     run.restore(networks, rb, tensors={"log_alpha": log_alpha})
     alpha = log_alpha.detach().exp() if args.autotune else args.alpha
     exploration_std = args.exploration_noise * actor.action_scale
@@ -279,7 +289,7 @@ def main(args: Args):
 
     obs = run.start()
     for global_step in run.steps():
-        # 1. rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
+        # rollout: uniform random actions first, then a ~ pi(.|s) plus TD3 exploration noise
         if global_step <= args.learning_starts:
             action = env.action_space.sample()
         else:
@@ -294,8 +304,8 @@ def main(args: Args):
         if global_step > args.learning_starts:
             # 2. a replay batch; 6-8. the update
             actor_step = global_step % args.policy_frequency == 0
-            losses = update(rb.sample(args.batch_size), actor, qf, qf_target, (actor_optimizer, q_optimizer), alpha, log_alpha,
-                            args, actor_step, action_low, action_high)
+            losses = update(rb.sample(args.batch_size), actor, qf, qf_target, (actor_optimizer, q_optimizer), alpha,
+                            log_alpha, args, actor_step, action_low, action_high)
             if actor_step and args.autotune:
                 alpha = log_alpha.detach().exp()
             run.watch(losses, **{"losses/alpha": alpha})
@@ -310,20 +320,9 @@ def main(args: Args):
 
 
 def check_args(args: Args) -> list[tuple[bool, str]]:
-    """One-line errors for invalid settings, before anything is built: (ok, message) pairs."""
+    """The checks that flag_checks' ranges leave out, before anything is built: (ok, message) pairs."""
     return [
-        (0 <= args.alpha < math.inf and (args.alpha > 0 or not args.autotune),
-         "--alpha must be finite and >= 0 (> 0 with --autotune)"),
-        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr)), "--policy-lr and --q-lr must be finite and > 0"),
-        (args.hidden_dim >= 1, "--hidden-dim must be >= 1"),
-        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
-         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
-        (args.batch_size >= 1, "--batch-size must be >= 1"),
-        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
-        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
-        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
-        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
-        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
+        (args.alpha > 0 or not args.autotune, "--alpha must be > 0 with --autotune"),
     ]
 
 

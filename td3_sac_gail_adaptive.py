@@ -1,14 +1,13 @@
 """TD3-SAC-GAIL with adaptive reward weighting (docs/algorithm.md §2-§6).
 
 GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
-exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w_t) R^I + w_t R^E.
-Here a controller moves w_t: up when learning stalls far from the expert, down when it runs ahead of
-target or the actor's actions already sit close to the expert's (the imitation gap Γ, §6).
-`diff td3_sac_gail_fixed.py td3_sac_gail_adaptive.py` shows what adaptation adds.
+exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
+Here a controller moves w: up when learning stalls far from the expert, down when it runs ahead of target
+or the actor's actions already sit close to the expert's (the imitation gap Γ, §6).
 
     python td3_sac_gail_adaptive.py --env-id Hopper-v5
-    python td3_sac_gail_adaptive.py --env-id Hopper-v5 --controller paper                          # the paper's rule
-    python td3_sac_gail_adaptive.py --env-id Hopper-v5 --controller paper --max-weight-change inf  # adaptive weighting only"""
+    python td3_sac_gail_adaptive.py --env-id Hopper-v5 --controller paper                           # the paper's rule
+    python td3_sac_gail_adaptive.py --env-id Hopper-v5 --controller paper --max-weight-change inf   # unbounded steps"""
 
 from __future__ import annotations
 
@@ -132,7 +131,8 @@ class Actor(nn.Module):
     def __init__(self, env, hidden_dim: int):
         super().__init__()
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU())
+        self.trunk = nn.Sequential(nn.Linear(obs_dim, hidden_dim), nn.ReLU(),
+                                   nn.Linear(hidden_dim, hidden_dim), nn.ReLU())
         self.mean = nn.Linear(hidden_dim, act_dim)
         self.log_std = nn.Linear(hidden_dim, act_dim)
         high, low = env.action_space.high, env.action_space.low
@@ -195,8 +195,7 @@ def soft_update(target_params, params, tau: float) -> None:
     torch._foreach_lerp_(target_params, params, tau)
 
 
-# §4: the indicator enters D as 0 or INDICATOR_SCALE, so that D tells s_abs from the expert's mean [choice]
-INDICATOR_SCALE = 10.0
+INDICATOR_SCALE = 10.0  # §4 [choice]
 
 
 class Discriminator(nn.Module):
@@ -211,9 +210,8 @@ class Discriminator(nn.Module):
         mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0 / INDICATOR_SCALE
         self.register_buffer("input_mean", mean)
         self.register_buffer("input_std", std)
-        width = expert_inputs.shape[1]
-        self.net = nn.Sequential(nn.Linear(width, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, hidden_dim), nn.ReLU(),
-                                 nn.Linear(hidden_dim, 1))
+        self.net = nn.Sequential(nn.Linear(expert_inputs.shape[1], hidden_dim), nn.ReLU(),
+                                 nn.Linear(hidden_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, 1))
 
     def normalize(self, obs, action):
         return (torch.cat([obs, action], -1) - self.input_mean) / self.input_std
@@ -258,11 +256,13 @@ class ReplayBuffer:
 
     def state_dict(self):
         n = self.size  # the filled part only; pos tells where writing continues
-        return {"size": n, "pos": self.pos, **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
+        return {"size": n, "pos": self.pos,
+                **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
 
     def load_state_dict(self, state):
         if state["size"] > self.capacity:
-            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, more than --buffer-size {self.capacity}")
+            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, "
+                             f"more than --buffer-size {self.capacity}")
         self.size, self.pos = state["size"], state["pos"] % self.capacity
         for key in self.KEYS:
             getattr(self, key)[: self.size] = state[key].numpy()
@@ -272,11 +272,8 @@ class ReplayBuffer:
 
 
 def defaults_from_experts(terminations, num_episodes: int) -> tuple[str, bool]:
-    """[choice] §4, one rule for every task: R^I's form and the absorbing state, from how the expert's episodes end.
-    Where most end in a termination (a goal reached), a positive R^I = -log(1 - D) would pay for putting off
-    the end, and one s_abs after a success and after a failure alike would reward both: airl's signed
-    log D - log(1 - D), no absorbing state. Where they run to the time limit, a termination is a failure:
-    gail's -log(1 - D), with DAC's absorbing state to price it."""
+    """R^I's form and the absorbing state, from how the expert's episodes end (§4) [choice]: where most end in a
+    termination (a goal reached), airl with no s_abs; where they run to the time limit, gail with DAC's s_abs."""
     goal_reaching = float(np.sum(terminations)) > 0.5 * num_episodes
     return ("airl", False) if goal_reaching else ("gail", True)
 
@@ -288,8 +285,7 @@ def imitation_reward(logits, reward_type: str):
 
 def exploration_reward(log_prob, imitation_rewards=None, real=None):
     """R^E: the entropy estimate h = -log pi(a~|s), standardised over the batch's real states [choice], and,
-    given the batch's R^I, put on its scale: z(h) SD(R^I) over the same states [choice]; 0 at s_abs (real = 0).
-    (Dividing h by |A| first, for a per-dimension estimate, changes nothing after standardising.)"""
+    given the batch's R^I, put on its scale: z(h) SD(R^I) over the same states [choice]; 0 at s_abs (real = 0)."""
     entropy, real = -log_prob, torch.ones_like(log_prob) if real is None else real
 
     def mean_and_std(x):  # over the real states, by masked sums: no device sync
@@ -327,24 +323,17 @@ def imitation_gap(policy_actions, expert_actions, action_scale) -> float:
     """Gamma [choice]: the share of the expert's action variance that the deterministic policy does not reproduce
     at the expert's states, sum_d MSE_d / sum_d Var_d, each Var_d floored at (0.05 scale_d)^2 (a dimension the
     expert keeps constant). 0 is a copy of the expert; 1 is no closer than the expert's mean action."""
-    policy, expert, scale = (torch.as_tensor(x, dtype=torch.float64) for x in (policy_actions, expert_actions, action_scale))
-    if not (policy.ndim == 2 and policy.shape == expert.shape and policy.numel() and torch.isfinite(policy).all()
-            and torch.isfinite(expert).all()):
-        raise ValueError("imitation_gap needs finite (N, |A|) policy and expert actions of one shape, N >= 1")
-    if not (scale.numel() in (1, expert.shape[1]) and torch.isfinite(scale).all() and (scale > 0).all()):
-        raise ValueError("imitation_gap needs a positive, finite action_scale: one value or one per action dimension")
+    policy, expert, scale = (torch.as_tensor(x, dtype=torch.float64)
+                             for x in (policy_actions, expert_actions, action_scale))
     variance = expert.var(0, correction=0).clamp(min=1e-12).maximum((0.05 * scale.reshape(-1)) ** 2)
     return float(((policy - expert) ** 2).mean(0).sum() / variance.sum())
 
 
 def learning_signal(progress: float, target_progress: float, gap: Optional[float] = None, gap_threshold=0.75) -> float:
-    """g_t = tanh((p* - g^_t) / p*): > 0 when progress stalls or regresses, < 0 above target (the paper).
-    Given the imitation gap [choice]: the paper's g_t while the policy is far from the expert (Gamma >= Gamma*),
-    so that a stall there still raises w, and -1 near it, so that a stable policy gets more imitation."""
-    if math.isnan(progress) or not 0 < target_progress < math.inf:
-        raise ValueError("learning_signal needs a non-NaN progress and 0 < p* < inf")
-    if gap is not None and not (math.isfinite(gap) and 0 < gap_threshold < math.inf):
-        raise ValueError("learning_signal needs a finite gap and 0 < gap_threshold < inf")
+    """g_t = tanh((p* - g^_t) / p*): > 0 when progress stalls, < 0 above target (the paper). Given Gamma [choice]:
+    the paper's g_t far from the expert (Gamma >= Gamma*), and -1 near it, so that a stable policy imitates more."""
+    if math.isnan(progress) or not 0 < target_progress < math.inf or (gap is not None and not math.isfinite(gap)):
+        raise ValueError("learning_signal needs a non-NaN progress, a finite gap and 0 < p* < inf")
     signal = math.tanh((target_progress - progress) / target_progress)
     return signal if gap is None or gap >= gap_threshold else -1.0
 
@@ -360,9 +349,8 @@ def next_exploration_weight(weight: float, signal: float, *, adaptation_rate: fl
 
 @torch.no_grad()
 def score_windows(rb, disc, actor, weight: float, args):
-    """R^A of the newest K env steps and of the K before, both scored now with the current D, actor and w_t
-    [choice], so that their difference measures the policy's change, not D's drift or w's own. h is standardised
-    over the 2K pooled. s_abs's self-loops (indicator 1) are no env step: left out, each window spans K steps."""
+    """R^A of the newest K env steps and of the K before, both scored now with the current D, actor and w [choice]:
+    their difference is the policy's change, not D's drift. s_abs's self-loops are no env step: left out."""
     span = min(rb.size, 4 * args.adapt_window)  # a self-loop follows each terminal step: 4K entries hold >= 2K steps
     idx = torch.arange(rb.pos - span, rb.pos) % rb.capacity  # oldest first
     idx = idx[rb.views["obs"][idx, -1] == 0][-2 * args.adapt_window :]
@@ -374,18 +362,20 @@ def score_windows(rb, disc, actor, weight: float, args):
 
 
 def adapt(args, rb, disc, actor, weight: float, expert_obs, expert_actions, window_index: int):
-    """One controller update: score the two windows (with the controller's own noise, §8), measure Gamma, step w.
-    Returns w_{t+1} and the values to log."""
+    """One controller update (with its own noise, §8): g^_t, Gamma, g_t, w_{t+1}. Returns w_{t+1} and its log."""
     device = expert_obs.device
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
         torch.manual_seed(derived_seeds(args.seed, "controller", window_index)[-1])
         progress = learning_progress(*score_windows(rb, disc, actor, weight, args))
     with torch.no_grad():  # Gamma: the deterministic actor at the expert's states against the expert's actions
         gap = imitation_gap(actor.deterministic(expert_obs), expert_actions, actor.action_scale)
-    signal = learning_signal(progress, args.target_progress, gap if args.controller == "gap" else None, args.gap_threshold)
-    weight = next_exploration_weight(weight, signal, adaptation_rate=args.adaptation_rate, max_change=args.max_weight_change,
-                                     min_weight=args.min_weight, max_weight=args.max_weight)
-    return weight, {"adapt/progress": progress, "adapt/signal": signal, "adapt/gap": gap, "adapt/exploration_weight": weight}
+    signal = learning_signal(progress, args.target_progress, gap if args.controller == "gap" else None,
+                             args.gap_threshold)  # the paper's rule ignores Gamma
+    weight = next_exploration_weight(weight, signal, adaptation_rate=args.adaptation_rate,
+                                     max_change=args.max_weight_change, min_weight=args.min_weight,
+                                     max_weight=args.max_weight)
+    return weight, {"adapt/progress": progress, "adapt/signal": signal, "adapt/gap": gap,
+                    "adapt/exploration_weight": weight}
 
 
 # The update (§3)
@@ -408,15 +398,15 @@ def update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_
 
 @torch.no_grad()
 def explore(actor, obs, exploration_std, action_low, action_high):
-    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped to the bounds."""
+    """The rollout's action: a ~ pi(.|s) plus TD3's exploration noise N(0, sigma_explore scale), clipped."""
     action = actor(torch.as_tensor(obs, dtype=torch.float32, device=action_low.device))[0]
     return (action + torch.randn_like(action) * exploration_std).clamp(action_low, action_high).cpu().numpy()
 
 
 def smoothed(next_actions, args, action_scale, action_low, action_high):
     """a~' = clip(a' + clip(N(0, sigma_target), -c, c) scale): TD3's target policy smoothing."""
-    smoothing = (torch.randn_like(next_actions) * args.target_noise).clamp(-args.noise_clip, args.noise_clip) * action_scale
-    return (next_actions + smoothing).clamp(action_low, action_high)
+    noise = (torch.randn_like(next_actions) * args.target_noise).clamp(-args.noise_clip, args.noise_clip)
+    return (next_actions + noise * action_scale).clamp(action_low, action_high)
 
 
 def critic_loss(q_values, target_q):
@@ -438,9 +428,10 @@ def actor_samples(actor, obs, next_obs, with_gradient: bool):
     return actions, log_prob, next_actions, next_log_prob
 
 
-def critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha, gamma, absorbing_action):
-    """6. y = R^A + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a~'|s')); at s' = s_abs the
-    one action is a_abs and there is no entropy term (§4)."""
+def critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha, gamma,
+                  absorbing_action):
+    """6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a~'|s')), r = R^A; at s' = s_abs
+    the one action a_abs and no entropy term (§4)."""
     next_real = 1.0 - next_obs[:, -1:]
     next_actions = next_real * next_actions + (1 - next_real) * absorbing_action
     next_q = qf_target(next_obs, next_actions).min(0).values - alpha * next_real.squeeze(-1) * next_log_prob
@@ -454,8 +445,8 @@ def masked_mean(values, real):
 
 def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, exploration_weight, args, actor_step: bool,
            action_low, action_high, absorbing_action):
-    """Steps 2-8 on one replay batch: the rewards from the current D and actor, the critics' TD step, and on
-    actor steps the actor, alpha and the targets. Returns the values to log."""
+    """The update (§3) on one replay batch: the critics' TD step, and on actor steps the actor, alpha and the
+    targets. Returns the values to log."""
     actor_optimizer, q_optimizer = optimizers
     obs, actions, next_obs, terminations = batch
     real = 1.0 - obs[:, -1]  # 0 at s_abs, whose one action is a_abs
@@ -469,8 +460,8 @@ def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, expl
         # 5. R^A = (1 - w) R^I + w R^E
         rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
         next_actions = smoothed(next_actions, args, actor.action_scale, action_low, action_high)
-        target_q = critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha, args.gamma,
-                                 absorbing_action)
+        target_q = critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha,
+                                 args.gamma, absorbing_action)
 
     # 7. critic loss
     q_values = qf(obs, actions)
@@ -492,7 +483,7 @@ def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, expl
         loss.backward()
         actor_optimizer.step()
         qf.requires_grad_(True)
-        soft_update(list(qf_target.parameters()), list(qf.parameters()), args.tau)  # theta^- <- tau theta + (1 - tau) theta^-
+        soft_update(list(qf_target.parameters()), list(qf.parameters()), args.tau)
         logs["losses/actor_loss"] = actor_loss
     return logs
 
@@ -503,13 +494,14 @@ def main(args: Args):
     args.expert_path = args.expert_path or default_expert_path(args.env_id)
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # s without the indicator
+    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # no indicator
     expert = keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
     reward_type, absorbing_states = defaults_from_experts(expert["terminations"], len(expert["episode_returns"]))
     args.reward_type = args.reward_type or reward_type
     args.absorbing_states = absorbing_states if args.absorbing_states is None else args.absorbing_states
     run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, columns=("exploration_weight",),
-                         status=lambda: f"w {exploration_weight:.3f}", extra_state=lambda: {"exploration_weight": exploration_weight})
+                         status=lambda: f"w {exploration_weight:.3f}",
+                         extra_state=lambda: {"exploration_weight": exploration_weight})
     device = run.device
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
@@ -530,10 +522,11 @@ def main(args: Args):
         absorbing_inputs = disc.normalize(absorbing_obs, absorbing_action).expand(int(expert["terminations"].sum()), -1)
         expert_inputs_all = torch.cat([expert_inputs_all, absorbing_inputs])
     absorbing_transition = [x.cpu().numpy() for x in (absorbing_obs, absorbing_action, absorbing_obs)]
-    log_alpha = torch.tensor(math.log(args.alpha) if args.alpha > 0 else 0.0, device=device, requires_grad=args.autotune)
+    log_alpha = torch.tensor(math.log(args.alpha) if args.alpha > 0 else 0.0, device=device,
+                             requires_grad=args.autotune)
     fused = device.type in ("cpu", "cuda")
-    actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *([{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else [])],
-                                       lr=args.policy_lr, fused=fused)
+    alpha_group = [{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else []
+    actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *alpha_group], lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
     disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr, fused=fused)
     rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
@@ -547,7 +540,8 @@ def main(args: Args):
     def test_policy(obs):
         """a = tanh(mean(s)) for the test protocol, whose env gives s without the indicator: 0, a real state."""
         with torch.no_grad():
-            return actor.deterministic(torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)).cpu().numpy()
+            obs = torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)
+            return actor.deterministic(obs).cpu().numpy()
 
     obs = run.start()
     for global_step in run.steps():
@@ -571,15 +565,17 @@ def main(args: Args):
             # 1. discriminator, on B expert and B replay pairs; the GP lazily (as StyleGAN2's R1) when gp_frequency > 1
             losses = {}
             if global_step % args.disc_frequency == 0:
-                expert_inputs = expert_inputs_all[torch.randint(len(expert_inputs_all), (args.batch_size,), device=device)]
+                batch = torch.randint(len(expert_inputs_all), (args.batch_size,), device=device)
+                expert_inputs = expert_inputs_all[batch]
                 policy_inputs = disc.normalize(*rb.sample(args.batch_size, keys=("obs", "actions")))
                 with_gp = global_step % (args.disc_frequency * args.gp_frequency) == 0
                 gp_weight = args.gp_frequency * args.gradient_penalty if with_gp else 0.0
                 losses = update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_weight)
             # 2. a replay batch; 3-8. the update
             actor_step = global_step % args.policy_frequency == 0
-            losses.update(update(rb.sample(args.batch_size), actor, qf, qf_target, disc, (actor_optimizer, q_optimizer), alpha,
-                                 log_alpha, exploration_weight, args, actor_step, action_low, action_high, absorbing_action))
+            losses.update(update(rb.sample(args.batch_size), actor, qf, qf_target, disc, (actor_optimizer, q_optimizer),
+                                 alpha, log_alpha, exploration_weight, args, actor_step, action_low, action_high,
+                                 absorbing_action))
             if actor_step and args.autotune:
                 alpha = log_alpha.detach().exp()
             run.watch(losses, **{"losses/alpha": alpha, "charts/exploration_weight": exploration_weight})
@@ -588,8 +584,8 @@ def main(args: Args):
         since_start = global_step - args.learning_starts
         if since_start >= 2 * args.adapt_window and since_start % args.adapt_window == 0:
             run.guard.check()  # a NaN is named (and its step) before the controller meets it
-            exploration_weight, controller_log = adapt(args, rb, disc, actor, exploration_weight, expert_obs, expert_actions,
-                                                       since_start // args.adapt_window)
+            exploration_weight, controller_log = adapt(args, rb, disc, actor, exploration_weight, expert_obs,
+                                                       expert_actions, since_start // args.adapt_window)
             run.log(controller_log)
 
         run.periodic_test(test_policy, expert_mean_return, exploration_weight)
@@ -598,7 +594,8 @@ def main(args: Args):
         run.after_step(obs)
 
     model = {"actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
-             "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std, "exploration_weight": exploration_weight}
+             "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
+             "exploration_weight": exploration_weight}
     train_time_s = run.finish(obs, model, test_policy, lambda returns: {
         **evaluate.test_report(returns, expert_mean_return),
         "expert_policy": evaluate.expert_policy_report(args.expert_path, expert_mean_return)})  # the yardstick for P_E
@@ -606,34 +603,13 @@ def main(args: Args):
 
 
 def check_args(args: Args) -> list[tuple[bool, str]]:
-    """One-line errors for invalid settings, before anything is built: (ok, message) pairs."""
+    """The checks that flag_checks' ranges leave out, before anything is built: (ok, message) pairs."""
     return [
-        (0 <= args.alpha < math.inf and (args.alpha > 0 or not args.autotune),
-         "--alpha must be finite and >= 0 (> 0 with --autotune)"),
-        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr, args.disc_lr)),
-         "--policy-lr, --q-lr and --disc-lr must be finite and > 0"),
-        (args.hidden_dim >= 1 and args.disc_hidden_dim >= 1, "--hidden-dim and --disc-hidden-dim must be >= 1"),
-        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
-         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
-        (0 <= args.exploration_weight <= 1, "--exploration-weight must be in [0, 1]"),
+        (args.alpha > 0 or not args.autotune, "--alpha must be > 0 with --autotune"),
         (args.batch_size >= 2, "--batch-size must be >= 2"),
-        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
-        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
-        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
-        (args.disc_frequency >= 1, "--disc-frequency must be >= 1"),
-        (0 <= args.gradient_penalty < math.inf, "--gradient-penalty must be finite and >= 0"),
-        (args.gp_frequency >= 1, "--gp-frequency must be >= 1"),
-        (0 <= args.min_weight <= args.max_weight <= 1, "--min-weight and --max-weight must satisfy 0 <= min <= max <= 1"),
         (args.min_weight <= args.exploration_weight <= args.max_weight,
          "--exploration-weight (w_0) must lie in [--min-weight, --max-weight]"),
-        (args.max_weight_change > 0, "--max-weight-change must be > 0"),
-        (args.adapt_window >= 1, "--adapt-window must be >= 1"),
-        (0 < args.target_progress < math.inf, "--target-progress must be finite and > 0"),
-        (0 < args.gap_threshold < math.inf, "--gap-threshold must be finite and > 0"),
-        (0 <= args.adaptation_rate < math.inf, "--adaptation-rate must be finite and >= 0"),
         (4 * args.adapt_window <= args.buffer_size, "--adapt-window must be at most a quarter of --buffer-size"),
-        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
-        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
     ]
 
 

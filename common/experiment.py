@@ -530,25 +530,42 @@ RESUME_OVERRIDES = ("total_timesteps", "total_episodes", "eval_episodes", "eval_
                     "capture_video")
 
 
-def run_checks(args: RunArgs) -> list[tuple[bool, str]]:
-    return [
-        (args.seed >= 0, "--seed must be >= 0"),
-        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
-        (args.total_episodes >= 0, "--total-episodes must be >= 0"),
-        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
-        (args.eval_episodes >= 0, "--eval-episodes must be >= 0"),
-        (args.eval_every >= 0, "--eval-every must be >= 0"),
-        (args.eval_every_episodes >= 1, "--eval-every-episodes must be >= 1"),
-        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
-    ]
+def _at_least(low):
+    return lambda x: x >= low, f">= {low}"
+
+
+def _finite(low_ok, text):
+    return lambda x: low_ok(x) and x < math.inf, f"finite and {text}"
+
+
+# the range of every flag whose meaning the scripts share; flag_checks applies those a script has
+FLAG_RANGES = {
+    **{name: _at_least(0) for name in ("seed", "total_episodes", "eval_episodes", "eval_every", "learning_starts")},
+    **{name: _at_least(1) for name in ("total_timesteps", "reseed_every", "eval_every_episodes", "checkpoint_every",
+                                        "buffer_size", "batch_size", "policy_frequency", "disc_frequency",
+                                        "gp_frequency", "hidden_dim", "disc_hidden_dim", "adapt_window")},
+    **{name: _finite(lambda x: x > 0, "> 0") for name in ("policy_lr", "q_lr", "disc_lr", "target_progress",
+                                                           "gap_threshold")},
+    **{name: _finite(lambda x: x >= 0, ">= 0") for name in ("alpha", "exploration_noise", "target_noise", "noise_clip",
+                                                             "gradient_penalty", "adaptation_rate")},
+    **{name: (lambda x: 0 <= x <= 1, "in [0, 1]") for name in ("gamma", "exploration_weight", "min_weight", "max_weight")},
+    "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
+    "max_weight_change": (lambda x: x > 0, "> 0"),
+}
+
+
+def flag_checks(args) -> list[tuple[bool, str]]:
+    """(ok, message) for each flag of FLAG_RANGES that `args` has."""
+    return [(bool(ok(getattr(args, name))), f"--{name.replace('_', '-')} must be {text}")
+            for name, (ok, text) in FLAG_RANGES.items() if hasattr(args, name)]
 
 
 def prepare(args, script: str, checkpoint_format: int, method_checks):
     """The run's settings (a resumed run's own, with only RESUME_OVERRIDES changed), checked before anything is
-    built (`method_checks(args)`: the script's (ok, message) pairs), and the video renderer checked before the
+    built (flag_checks, then `method_checks(args)`: the script's own (ok, message) pairs), and the video renderer checked before the
     env, since MuJoCo picks its GL backend once. Returns (args, checkpoint), checkpoint None for a new run."""
     args, checkpoint = load_checkpoint(args, script, checkpoint_format, RESUME_OVERRIDES) if args.resume else (args, None)
-    check(run_checks(args) + method_checks(args))
+    check(flag_checks(args) + method_checks(args))
     check_video(args.env_id, args.capture_video)
     return args, checkpoint
 
