@@ -1,12 +1,13 @@
-"""The evaluator every script shares: the metrics, the test protocol and its command line (docs/algorithm.md §7).
+"""The evaluator every script shares: the test protocol and its command line (docs/algorithm.md §7), with the
+metrics of common/metrics.py (re-exported here, so that a script calls evaluate.test_report).
 
 The training scripts import from here; nothing here imports them. The expert-data contract is in
-common/expert_data.py, and the report's tables and plots in common/report.py.
+common/expert_data.py, and the report's tables and plots in common/report.py, which imports nothing from here.
 
     python evaluate.py --checkpoint runs/<run>/model.pt --experts experts/Hopper-v5.json [--episodes 100]
 
-prints P_E, the normalised return, the mean test return and the reward SD, and writes `eval.json`
-next to the checkpoint.
+prints P_E, the normalised return (D4RL's score, (R - R_random) / (R_e - R_random), R_random from the
+experts json), the mean test return and the reward SD, and writes `eval.json` next to the checkpoint.
 
     python evaluate.py report --runs results/sweep --out results/report
 
@@ -15,106 +16,22 @@ aggregates a folder of runs into the paper's tables (markdown and CSV, mu +- sig
 
 from __future__ import annotations
 
-import csv
-import glob
-import json
 import math
 import os
 import sys
 import time
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Callable, Optional
 
 import numpy as np
 
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import load_expert_mean_return, load_experts  # noqa: F401 (also for scripts that import them from here)
+from common.expert_data import load_expert_mean_return, load_experts, load_random_return  # noqa: F401 (for scripts too)
 from common.files import InputError, fail, read_json_object, write_json_atomic
+from common.metrics import (  # noqa: F401 (the metrics, docs/algorithm.md §7; the scripts call evaluate.<name>)
+    convergence_episode, expert_surpassing_rate, first_step_at, mean_and_sd, normalized_return, reward_sd, test_report)
 
 PROJECT_ROOT = os.path.dirname(os.path.abspath(__file__))
-
-# ---------------------------------------------------------------------------------------------------
-# Metrics (docs/algorithm.md §7). Pure functions of plain sequences.
-# ---------------------------------------------------------------------------------------------------
-
-
-def _as_returns(returns: Sequence[float]) -> np.ndarray:
-    values = np.asarray(returns, dtype=np.float64).reshape(-1)
-    if values.size == 0:
-        raise ValueError("need at least one return")
-    if not np.all(np.isfinite(values)):
-        raise ValueError("returns must be finite")
-    return values
-
-
-def expert_surpassing_rate(returns: Sequence[float], expert_mean_return: float) -> float:
-    """P_E = 100 * #{R_i > R_e} / N. A return equal to the expert mean does not surpass it."""
-    values = _as_returns(returns)
-    if not math.isfinite(expert_mean_return):
-        raise ValueError("the expert mean return must be finite")
-    return 100.0 * float(np.count_nonzero(values > expert_mean_return)) / values.size
-
-
-def reward_sd(returns: Sequence[float]) -> float:
-    """Population SD of the test returns: sigma_R^2 = (1/N) sum (R_i - mean)^2."""
-    return float(np.std(_as_returns(returns), ddof=0))
-
-
-def mean_and_sd(values: Sequence[float]) -> tuple[float, float]:
-    """mu and the population sigma across seeds (paper section III-M)."""
-    values = _as_returns(values)
-    return float(values.mean()), float(values.std(ddof=0))
-
-
-def convergence_episode(returns: Sequence[float], window: int = 20) -> Optional[int]:
-    """The first (1-based) episode e >= W from which the trailing mean m_e stays above
-    tau = m_W + 0.9 (F - m_W), F being the mean of the last max(W, ceil(0.1 E)) returns.
-    None when E < W, when there is no improvement (F <= m_W), or when no such e exists."""
-    if window < 1:
-        raise ValueError("window must be >= 1")
-    values = np.asarray(returns, dtype=np.float64).reshape(-1)
-    num_episodes = values.size
-    if num_episodes < window:
-        return None
-    if not np.all(np.isfinite(values)):
-        raise ValueError("returns must be finite")
-    cumulative = np.concatenate([[0.0], np.cumsum(values)])
-    trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
-    final_level = values[-max(window, math.ceil(0.1 * num_episodes)) :].mean()  # F
-    start_level = trailing_mean[0]  # m_W
-    if final_level - start_level <= 1e-9 * max(1.0, float(np.abs(values).max())):  # no improvement, rounding included
-        return None
-    threshold = start_level + 0.9 * (final_level - start_level)  # tau
-    below = np.flatnonzero(trailing_mean < threshold)
-    if below.size == 0:
-        return window
-    if below[-1] == trailing_mean.size - 1:
-        return None
-    return int(below[-1] + 1 + window)  # index into m is e - W
-
-
-def first_step_at(steps: Sequence[int], returns: Sequence[float], level: float, window: int = 20) -> Optional[int]:
-    """The env step of the first episode at which the trailing mean of the last `window` training returns
-    reaches `level` (time to expert, with level = 0.9 R_e). None when it never does, or with fewer than
-    `window` episodes."""
-    if window < 1:
-        raise ValueError("window must be >= 1")
-    values = np.asarray(returns, dtype=np.float64).reshape(-1)
-    if len(steps) != values.size:
-        raise ValueError("steps and returns must have the same length")
-    if values.size < window:
-        return None
-    cumulative = np.concatenate([[0.0], np.cumsum(values)])
-    trailing_mean = (cumulative[window:] - cumulative[:-window]) / window  # m_e for e = W..E
-    reached = np.flatnonzero(trailing_mean >= level)
-    return None if reached.size == 0 else int(steps[reached[0] + window - 1])
-
-
-def normalized_return(mean_return: float, expert_mean_return: float) -> float:
-    """Test mean / R_e: reported next to P_E because P_E is brittle when the expert barely varies.
-    It reads as a share of the expert only where R_e > 0 (with R_e < 0, -300 / -200 > -100 / -200)."""
-    mean_return, expert_mean_return = float(mean_return), float(expert_mean_return)
-    return mean_return / expert_mean_return if expert_mean_return != 0 else float("nan")
 
 
 def random_policy_return(env_id: str, seed: int, episodes: int = 100) -> float:
@@ -206,20 +123,6 @@ def deterministic_policy(actor_state: dict, device: str = "cpu", activation: str
     return policy
 
 
-def test_report(returns: Sequence[float], expert_mean_return: float) -> dict:
-    """The numbers every eval.json holds."""
-    mean_return = float(np.mean(returns))
-    return {
-        "expert_surpassing_rate": expert_surpassing_rate(returns, expert_mean_return),
-        "normalized_return": normalized_return(mean_return, expert_mean_return),
-        "mean_return": mean_return,
-        "reward_sd": reward_sd(returns),
-        "expert_mean_return": float(expert_mean_return),
-        "episodes": len(returns),
-        "returns": [float(r) for r in returns],
-    }
-
-
 def expert_policy_report(expert_path: str, expert_mean_return: float) -> Optional[dict]:
     """The expert policy's own test, the yardstick for P_E: `<experts stem>/eval.json`, which
     `evaluate.py --checkpoint <stem>/model.pt` writes for a shipped actor. None where there is none,
@@ -233,7 +136,11 @@ def expert_policy_report(expert_path: str, expert_mean_return: float) -> Optiona
         return None
     if not (returns and same_threshold and all(math.isfinite(r) for r in returns)):
         return None
-    return {"seed": found.get("seed"), **test_report(returns, expert_mean_return)}
+    try:
+        random_return = load_random_return(expert_path)
+    except InputError:  # a yardstick, read at a run's end: an unreadable R_random falls back as test_report says
+        random_return = None
+    return {"seed": found.get("seed"), **test_report(returns, expert_mean_return, random_return)}
 
 
 def format_report(report: dict) -> str:
@@ -241,6 +148,7 @@ def format_report(report: dict) -> str:
         f"P_E {report['expert_surpassing_rate']:.1f}% | normalised return {report['normalized_return']:.3f} | "
         f"mean return {report['mean_return']:.1f} | reward SD {report['reward_sd']:.1f} | "
         f"expert mean {report['expert_mean_return']:.1f} | {report['episodes']} episodes"
+        + ("" if report.get("random_return") is None else f" | R_random {report['random_return']:.1f}")
     )
 
 
@@ -303,6 +211,7 @@ def evaluate_checkpoint(args: Args) -> dict:
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     expert_mean_return = load_expert_mean_return(args.experts, env_id, obs_dim, act_dim)
+    random_return = load_random_return(args.experts)  # R_random; measured below where the experts json records none
     try:
         fits = actor_state["mean.weight"].shape[0] == act_dim and actor_state["trunk.0.weight"].shape[1] in (obs_dim, obs_dim + 1)
         policy = deterministic_policy(actor_state, activation=activation, action_output=action_output)
@@ -334,7 +243,11 @@ def evaluate_checkpoint(args: Args) -> dict:
     if not np.all(np.isfinite(returns)):
         raise InputError(f"{args.checkpoint}: the actor's test returns are not finite")
     report = {"env_id": env_id, "checkpoint": args.checkpoint, "experts": args.experts, "seed": seed}
-    report.update(test_report(returns, expert_mean_return))
+    if random_return is None:
+        print(f"note: {args.experts} records no random_return; R_random is measured here: 100 episodes of uniform "
+              f"random actions on seed {seed}'s test stream", file=sys.stderr)  # fmt: skip
+        random_return = random_policy_return(env_id, seed)
+    report.update(test_report(returns, expert_mean_return, random_return))
     report.update(lengths=[length for length, _ in endings], terminated=[ended for _, ended in endings])  # how each episode ended
     report.update(_training_facts(eval_path))
     yardstick_path = os.path.join(os.path.splitext(args.experts)[0], "eval.json")

@@ -311,6 +311,25 @@ def load_expert_mean_return(path: str, env_id: Optional[str] = None, obs_dim: Op
     return value
 
 
+def load_random_return(path: str) -> Optional[float]:
+    """R_random, the mean return of uniform random actions under the test protocol, as the experts .json
+    sidecar of `path` (the .json itself, or the one beside an .npz) records it under random_return
+    (generate_experts.py measures it); None where there is no sidecar or it records none."""
+    json_path = os.path.splitext(path)[0] + ".json"
+    if not os.path.exists(json_path):
+        return None
+    try:
+        with open(json_path) as file:
+            value = json.load(file).get("random_return")
+    except (OSError, ValueError, AttributeError, UnicodeDecodeError, RecursionError) as error:
+        raise InputError(f"{json_path}: cannot read experts json ({type(error).__name__})") from None
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{json_path}: random_return {value!r} is not a finite number")
+    return float(value)
+
+
 def save_experts(output_dir: str, env_id: str, dataset: dict[str, np.ndarray], meta: dict, name: Optional[str] = None) -> tuple[str, str]:
     """Write `<output_dir>/<name>.npz` (name: the env id unless given; the arrays of EXPERT_KEYS, and per-step `rewards` when given)
     and its `.json` sidecar (`meta`, which must hold env_id and expert_mean_return), each atomically. Returns both paths."""

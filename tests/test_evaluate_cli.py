@@ -26,7 +26,11 @@ def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
     assert report["mean_return"] == pytest.approx(returns.mean())
     assert report["reward_sd"] == pytest.approx(returns.std())
     assert report["expert_surpassing_rate"] == pytest.approx(100 * np.mean(returns > meta["expert_mean_return"]))
-    assert report["normalized_return"] == pytest.approx(returns.mean() / meta["expert_mean_return"])
+    random_return = meta["random_return"]  # the json's R_random, D4RL's floor
+    assert report["random_return"] == random_return
+    scale = meta["expert_mean_return"] - random_return  # a tiny expert may be no better than random: no scale
+    expected = (returns.mean() - random_return) / scale if scale > 0 else float("nan")
+    assert report["normalized_return"] == pytest.approx(expected, nan_ok=True)
     assert "P_E" in result.stdout and "reward SD" in result.stdout
     assert len(report["lengths"]) == len(report["terminated"]) == 3 and all(length >= 1 for length in report["lengths"])
     ended = sum(report["terminated"])
@@ -34,6 +38,23 @@ def test_cli_writes_eval_json_next_to_the_checkpoint(tiny_experts):
     # the protocol is deterministic: the same checkpoint and seed give the same returns
     run_script(folder, "evaluate.py", "--checkpoint", checkpoint, "--experts", f"experts/{ENV}.json", "--episodes", 3, "--overwrite")
     assert json.loads((checkpoint.parent / "eval.json").read_text())["returns"] == report["returns"]
+
+
+def test_without_r_random_in_the_experts_json_the_cli_measures_it(tiny_experts, tmp_path):
+    import evaluate
+
+    folder = tiny_experts(ENV)
+    meta = json.loads((folder / "experts" / f"{ENV}.json").read_text())
+    del meta["random_return"]
+    (tmp_path / f"{ENV}.json").write_text(json.dumps(meta))
+    result = run_script(tmp_path, "evaluate.py", "--checkpoint", folder / "experts" / ENV / "model.pt", "--experts", f"{ENV}.json",
+                        "--episodes", 2, "--out", "out")  # fmt: skip
+    assert "records no random_return; R_random is measured here" in result.stderr
+    report = json.loads((tmp_path / "out" / "eval.json").read_text())
+    assert report["random_return"] == evaluate.random_policy_return(ENV, report["seed"])  # the test protocol's seeds
+    scale = report["expert_mean_return"] - report["random_return"]
+    expected = (report["mean_return"] - report["random_return"]) / scale if scale > 0 else float("nan")
+    assert report["normalized_return"] == pytest.approx(expected, nan_ok=True) and "R_random" in result.stdout
 
 
 def test_a_runs_eval_json_is_kept_unless_asked_and_videos_are_recorded(tmp_path, checkpoint, tiny_experts):

@@ -1,11 +1,14 @@
-"""evaluate.py's metrics on hand-computed sequences (docs/algorithm.md §7)."""
+"""The metrics (common/metrics.py, reached as evaluate.<name> too) on hand-computed sequences (docs/algorithm.md §7)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from evaluate import convergence_episode, expert_surpassing_rate, first_step_at, mean_and_sd, normalized_return, reward_sd
+import evaluate
+from common import metrics
+from common.metrics import (convergence_episode, expert_surpassing_rate, first_step_at, mean_and_sd, normalized_return,
+                            return_at_score, reward_sd)
 
 
 def test_expert_surpassing_rate_counts_strictly_greater():
@@ -34,9 +37,36 @@ def test_empty_inputs_are_rejected():
         expert_surpassing_rate([], 1.0)
 
 
-def test_normalized_return():
-    assert normalized_return(150.0, 200.0) == 0.75
-    assert math.isnan(normalized_return(1.0, 0.0))
+def test_normalized_return_is_d4rls_score():
+    # (R - R_random) / (R_e - R_random)
+    assert normalized_return(150.0, 200.0, 100.0) == 0.5
+    assert normalized_return(100.0, 200.0, 100.0) == 0.0 and normalized_return(200.0, 200.0, 100.0) == 1.0
+    assert normalized_return(50.0, 200.0, 100.0) == -0.5  # worse than random actions
+    assert normalized_return(150.0, 200.0, 0.0) == 0.75  # R_random = 0: the share of R_e
+    # a negative R_e: a policy worse than the expert scores below 1, one better above it
+    assert normalized_return(-571.1, -522.5, -700.0) == pytest.approx(128.9 / 177.5)  # 0.726; -571.1 / -522.5 = 1.093
+    assert normalized_return(-400.0, -522.5, -700.0) == pytest.approx(300.0 / 177.5)
+    # no scale where the expert is no better than random actions
+    assert math.isnan(normalized_return(1.0, 5.0, 5.0)) and math.isnan(normalized_return(1.0, 4.0, 5.0))
+    with pytest.raises(ValueError, match="finite"):
+        normalized_return(1.0, 5.0, float("nan"))
+
+
+def test_return_at_score_inverts_the_normalised_return():
+    assert return_at_score(0.9, 200.0, 100.0) == 190.0
+    assert return_at_score(0.9, -522.5, -700.0) == pytest.approx(-540.25)
+    assert normalized_return(return_at_score(0.9, -522.5, -700.0), -522.5, -700.0) == pytest.approx(0.9)
+
+
+def test_test_report_with_and_without_r_random():
+    report = metrics.test_report([100.0, 200.0], 200.0, 100.0)
+    assert report["normalized_return"] == 0.5 and report["random_return"] == 100.0 and report["mean_return"] == 150.0
+    assert report["expert_surpassing_rate"] == 0.0 and report["reward_sd"] == 50.0
+    fallback = metrics.test_report([100.0, 200.0], 200.0)  # a caller without R_random: R_random = 0, recorded as None
+    assert fallback["normalized_return"] == 0.75 and fallback["random_return"] is None
+    assert math.isnan(metrics.test_report([-600.0], -522.5)["normalized_return"])  # no scale: R_e < 0 = R_random
+    assert evaluate.test_report is metrics.test_report  # what the scripts call
+    assert evaluate.normalized_return is normalized_return
 
 
 def test_convergence_all_equal_is_undefined():
