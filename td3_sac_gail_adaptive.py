@@ -581,11 +581,10 @@ def main(args: Args):
             run.watch(losses, **{"losses/alpha": alpha, "charts/exploration_weight": exploration_weight})
 
         # adaptive controller: every K steps, once 2K transitions exist after learning_starts
-        since_start = global_step - args.learning_starts
-        if since_start >= 2 * args.adapt_window and since_start % args.adapt_window == 0:
+        if (since := global_step - args.learning_starts) >= 2 * args.adapt_window and since % args.adapt_window == 0:
             run.guard.check()  # a NaN is named (and its step) before the controller meets it
             exploration_weight, controller_log = adapt(args, rb, disc, actor, exploration_weight, expert_obs,
-                                                       expert_actions, since_start // args.adapt_window)
+                                                       expert_actions, since // args.adapt_window)
             run.log(controller_log)
 
         run.periodic_test(test_policy, expert_mean_return, exploration_weight)

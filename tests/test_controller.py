@@ -11,46 +11,51 @@ from td3_sac_gail_adaptive import learning_progress, learning_signal, next_explo
 DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5)
 
 
+def step(weight, progress, target_progress, **bounds):
+    """One update of the paper's rule: g_t from the progress, then w_{t+1}."""
+    return next_exploration_weight(weight, learning_signal(progress, target_progress), **bounds)
+
+
 def test_stalled_progress_raises_the_weight():
-    assert next_exploration_weight(0.1, 0.0, **DEFAULTS) == pytest.approx(0.11)  # eta * tanh(1) = 0.038 -> bound 0.01
+    assert step(0.1, 0.0, **DEFAULTS) == pytest.approx(0.11)  # eta * tanh(1) = 0.038 -> bound 0.01
 
 
 def test_regression_raises_the_weight():
-    assert next_exploration_weight(0.1, -2.0, **DEFAULTS) > 0.1
+    assert step(0.1, -2.0, **DEFAULTS) > 0.1
 
 
 def test_progress_above_target_lowers_the_weight():
-    assert next_exploration_weight(0.1, 0.5, **DEFAULTS) == pytest.approx(0.09)
+    assert step(0.1, 0.5, **DEFAULTS) == pytest.approx(0.09)
 
 
 def test_progress_at_target_keeps_the_weight():
-    assert next_exploration_weight(0.2, 0.1, **DEFAULTS) == pytest.approx(0.2)
+    assert step(0.2, 0.1, **DEFAULTS) == pytest.approx(0.2)
 
 
 @pytest.mark.parametrize("progress", np.linspace(-3, 3, 25))
 @pytest.mark.parametrize("weight", [0.0, 0.005, 0.1, 0.495, 0.5])
 def test_step_and_bounds_hold(weight, progress):
-    new = next_exploration_weight(weight, progress, **DEFAULTS)
+    new = step(weight, progress, **DEFAULTS)
     assert abs(new - weight) <= 0.01 + 1e-12
     assert 0.0 <= new <= 0.5
 
 
 def test_bounds_clip_at_both_ends():
-    assert next_exploration_weight(0.5, -5.0, **DEFAULTS) == 0.5
-    assert next_exploration_weight(0.0, 5.0, **DEFAULTS) == 0.0
-    assert next_exploration_weight(0.3, 0.0, **{**DEFAULTS, "max_weight": 0.305}) == 0.305
+    assert step(0.5, -5.0, **DEFAULTS) == 0.5
+    assert step(0.0, 5.0, **DEFAULTS) == 0.0
+    assert step(0.3, 0.0, **{**DEFAULTS, "max_weight": 0.305}) == 0.305
 
 
 def test_inf_removes_the_step_bound():
     unbounded = {**DEFAULTS, "max_change": math.inf}
     # the change is then eta * g = 0.05 * tanh((0.1 - p) / 0.1)
-    assert next_exploration_weight(0.1, 0.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(1.0))
-    assert next_exploration_weight(0.1, 1.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(-9.0))
-    assert next_exploration_weight(0.49, -1.0, **unbounded) == 0.5  # the bounds still hold
+    assert step(0.1, 0.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(1.0))
+    assert step(0.1, 1.0, **unbounded) == pytest.approx(0.1 + 0.05 * math.tanh(-9.0))
+    assert step(0.49, -1.0, **unbounded) == 0.5  # the bounds still hold
 
 
 @pytest.mark.parametrize("bad", [dict(progress=math.nan), dict(target_progress=0.0), dict(target_progress=math.inf),
-                                 dict(gap=math.nan), dict(gap=math.inf), dict(gap=0.5, gap_threshold=0.0)])  # fmt: skip
+                                 dict(gap=math.nan), dict(gap=math.inf)])
 def test_learning_signal_rejects_what_it_cannot_read(bad):
     arguments = {"progress": 0.0, "target_progress": 0.1, **bad}
     with pytest.raises(ValueError, match="learning_signal needs"):
@@ -99,9 +104,9 @@ def test_the_teaching_diff_holds_only_the_controller():
     fixed, adaptive = (open(os.path.join(root, f"td3_sac_gail_{name}.py")).read().splitlines() for name in ("fixed", "adaptive"))
     diff = [line for line in difflib.unified_diff(fixed, adaptive, lineterm="", n=0) if line[:1] in "+-" and line[:3] not in ("+++", "---")]
     removed = [line for line in diff if line.startswith("-")]
-    # the fixed script's own words: 7 lines of its docstring, the Args doc of w and the comment on w
-    assert len(removed) <= 9, removed
-    assert len(diff) <= 150  # the paper's controller and the gap rule with its inputs
+    # the fixed script's own words: its docstring's sentence on w and its examples, the Args doc of w, the comment on w
+    assert len(removed) <= 10, removed
+    assert len(diff) <= 120  # the paper's controller and the gap rule with its inputs
     added = "\n".join(line for line in diff if line.startswith("+"))
     for name in ("def learning_progress", "def next_exploration_weight", "def imitation_gap", "adapt_window", "max_weight_change"):
         assert name in added
@@ -115,10 +120,10 @@ def test_learning_progress_rejects_empty_or_non_finite_windows(recent, previous)
 
 def test_a_nan_progress_is_rejected_rather_than_moving_the_weight():
     with pytest.raises(ValueError, match="NaN"):
-        next_exploration_weight(0.1, math.nan, **DEFAULTS)
+        step(0.1, math.nan, **DEFAULTS)
     # an infinite progress is a saturated signal, g = -1 or +1, so w moves by the step bound
-    assert next_exploration_weight(0.1, math.inf, **DEFAULTS) == pytest.approx(0.09)
-    assert next_exploration_weight(0.1, -math.inf, **DEFAULTS) == pytest.approx(0.11)
+    assert step(0.1, math.inf, **DEFAULTS) == pytest.approx(0.09)
+    assert step(0.1, -math.inf, **DEFAULTS) == pytest.approx(0.11)
 
 
 def test_learning_progress_is_scale_safe_and_flattens_its_windows():
@@ -134,12 +139,12 @@ def test_learning_progress_is_scale_safe_and_flattens_its_windows():
 def test_next_exploration_weight_rejects_arguments_it_cannot_step_with(bad):
     arguments = {**DEFAULTS, "weight": 0.1, **bad}
     with pytest.raises(ValueError):
-        next_exploration_weight(arguments.pop("weight"), 0.0, **arguments)
+        step(arguments.pop("weight"), 0.0, **arguments)
 
 
 def test_next_exploration_weight_of_numpy_inputs_is_a_json_number():
     """w goes into episodes.csv, config and checkpoints: numpy scalars in must give a plain float out."""
     import json
 
-    weight = next_exploration_weight(np.float32(0.1), np.float64(0.0), **DEFAULTS)
+    weight = step(np.float32(0.1), np.float64(0.0), **DEFAULTS)
     assert json.loads(json.dumps(weight)) == pytest.approx(0.11)

@@ -1,6 +1,7 @@
 """Each formula of docs/algorithm.md at tensor level, against an independent computation."""
 
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -100,8 +101,7 @@ def test_the_discriminator_loss_is_the_sum_of_the_two_bce_means():
         logits = disc(torch.cat([expert, policy]))
     bce = F.binary_cross_entropy_with_logits
     expected = bce(logits[:5], torch.ones(5)) + bce(logits[5:], torch.zeros(5))
-    loss, _ = adaptive.update_discriminator(disc, optimizer, expert, policy, gp_weight=0.0)
-    loss = loss.detach()
+    loss = adaptive.update_discriminator(disc, optimizer, expert, policy, gp_weight=0.0)["losses/disc_loss"].detach()
     assert float(loss) == pytest.approx(float(expected), rel=1e-6)
     assert float(loss) == pytest.approx(2 * float(bce(logits, torch.cat([torch.ones(5), torch.zeros(5)]))), rel=1e-6)  # not one mean
 
@@ -123,6 +123,11 @@ class FakeBuffer:
         self.views = {"obs": obs, "actions": torch.zeros(capacity, 1)}
 
 
+def window(k):
+    """The controller's flags for score_windows: K = k, airl's R^I (the logit itself), R^E unscaled."""
+    return SimpleNamespace(adapt_window=k, reward_type="airl", exploration_scale="unit")
+
+
 class PositionDiscriminator(torch.nn.Module):
     """D's logit is the transition's position, so R^I (airl) reads back which transitions were scored."""
 
@@ -141,7 +146,7 @@ class ConstantActor(torch.nn.Module):
 @pytest.mark.parametrize("pos", [6, 2])  # the second wraps around the ring buffer's end
 def test_score_windows_calls_the_last_k_written_the_newest(pos):
     rb = FakeBuffer(size=10, capacity=10, pos=pos)
-    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 3, "airl", False)
+    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, window(3))
     written = [(pos - 6 + i) % 10 for i in range(6)]  # oldest first
     assert recent.tolist() == written[3:] and previous.tolist() == written[:3]
 
@@ -152,14 +157,14 @@ def test_score_windows_count_env_steps_not_absorbing_self_loops():
     rb = FakeBuffer(size=20, capacity=20, pos=20)
     loops = [5, 9, 15, 17]  # an entry after a terminal step
     rb.views["obs"][loops, 1] = 1.0
-    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, 4, "airl", False)
+    recent, previous = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.0, window(4))
     steps = [i for i in range(20) if i not in loops]
     assert recent.tolist() == steps[-4:] and previous.tolist() == steps[-8:-4]
 
 
 def test_the_controller_scores_with_the_current_weight():
     rb = FakeBuffer(size=10, capacity=10, pos=6)
-    recent, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, 3, "airl", False)
+    recent, _ = adaptive.score_windows(rb, PositionDiscriminator(), ConstantActor(), 0.25, window(3))
     assert recent.tolist() == pytest.approx([0.75 * i for i in (3, 4, 5)])  # (1 - w) R^I + w R^E, R^E = 0 here
     assert not math.isnan(float(recent.sum()))
 

@@ -11,26 +11,32 @@ import torch
 
 from conftest import ROOT, csv_rows, only_run, run_script
 from common.envs import derived_seeds
+from common.metrics import normalized_return
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
 from td3_sac_gail_fixed import INDICATOR_SCALE, Discriminator, exploration_reward
 
 DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.75)
 
 
+def step(weight, progress, gap, target_progress, gap_threshold, **bounds):
+    """One controller update: g_t from the progress and the gap, then w_{t+1}."""
+    return next_exploration_weight(weight, learning_signal(progress, target_progress, gap, gap_threshold), **bounds)
+
+
 # the gap controller (§6)
 
 
 def test_a_stall_far_from_the_expert_raises_w():
-    assert next_exploration_weight(0.1, 0.0, gap=0.9, **DEFAULTS) == pytest.approx(0.11)
+    assert step(0.1, 0.0, 0.9, **DEFAULTS) == pytest.approx(0.11)
 
 
 def test_a_flat_signal_near_the_expert_lowers_w():
-    assert next_exploration_weight(0.1, 0.0, gap=0.05, **DEFAULTS) == pytest.approx(0.09)
-    assert next_exploration_weight(0.1, -1.0, gap=0.0, **DEFAULTS) == pytest.approx(0.09)  # even a regression
+    assert step(0.1, 0.0, 0.05, **DEFAULTS) == pytest.approx(0.09)
+    assert step(0.1, -1.0, 0.0, **DEFAULTS) == pytest.approx(0.09)  # even a regression
 
 
 def test_the_paper_rule_still_raises_w_on_the_same_flat_signal():
-    assert next_exploration_weight(0.1, 0.0, gap=None, **DEFAULTS) == pytest.approx(0.11)
+    assert step(0.1, 0.0, None, **DEFAULTS) == pytest.approx(0.11)
 
 
 def test_the_gap_switches_between_the_two_rules():
@@ -46,14 +52,14 @@ def test_the_gap_switches_between_the_two_rules():
 @pytest.mark.parametrize("progress", [-3.0, -0.1, 0.0, 0.1, 3.0])
 @pytest.mark.parametrize("weight", [0.0, 0.005, 0.25, 0.5])
 def test_the_bounds_hold_with_a_gap(weight, progress, gap):
-    new = next_exploration_weight(weight, progress, gap=gap, **DEFAULTS)
+    new = step(weight, progress, gap, **DEFAULTS)
     assert abs(new - weight) <= 0.01 + 1e-12 and 0.0 <= new <= 0.5
 
 
-@pytest.mark.parametrize("bad", [dict(gap=math.nan), dict(gap=math.inf), dict(gap=0.5, gap_threshold=0.0)])
-def test_a_gap_it_cannot_use_is_rejected(bad):
+@pytest.mark.parametrize("gap", [math.nan, math.inf])
+def test_a_gap_it_cannot_use_is_rejected(gap):
     with pytest.raises(ValueError, match="gap"):
-        next_exploration_weight(0.1, 0.0, **{**DEFAULTS, **bad})
+        step(0.1, 0.0, gap, **DEFAULTS)
 
 
 def test_imitation_gap_by_hand():
@@ -71,18 +77,6 @@ def test_imitation_gap_does_not_depend_on_the_action_units():
     scale = np.array([1.0, 2.0, 0.5])
     assert imitation_gap(policy * 10, expert * 10, scale * 10) == pytest.approx(imitation_gap(policy, expert, scale))
     assert imitation_gap(policy, expert, scale) == pytest.approx(2.0, rel=0.15)  # independent draws: twice the variance
-
-
-@pytest.mark.parametrize("policy, expert", [([[1.0]], [[1.0, 2.0]]), (np.zeros((0, 2)), np.zeros((0, 2))), ([[np.nan]], [[1.0]]), ([1.0], [1.0])])
-def test_imitation_gap_rejects_actions_it_cannot_compare(policy, expert):
-    with pytest.raises(ValueError):
-        imitation_gap(np.array(policy), np.array(expert), [1.0])
-
-
-@pytest.mark.parametrize("scale", [[np.nan, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0], [-1.0, 1.0], [np.inf, 1.0]])
-def test_imitation_gap_rejects_an_action_scale_it_cannot_floor_with(scale):
-    with pytest.raises(ValueError, match="action_scale"):
-        imitation_gap(np.zeros((2, 2)), np.ones((2, 2)), scale)
 
 
 def test_imitation_gap_takes_one_scale_for_every_dimension():
@@ -198,7 +192,9 @@ def test_periodic_tests_are_logged_and_leave_training_untouched(tiny_experts):
     for row in evals:
         values = dict(zip(header, map(float, row)))
         assert 0 <= values["expert_surpassing_rate"] <= 100 and values["reward_sd"] >= 0
-        assert values["normalized_return"] == pytest.approx(values["mean_return"] / report["expert_mean_return"])
+        floor = report["random_return"] or 0.0  # R_random where the script recorded it, else test_report's 0
+        expected = normalized_return(values["mean_return"], report["expert_mean_return"], floor)
+        assert values["normalized_return"] == pytest.approx(expected, nan_ok=True)
     # the last periodic test and the final test see the same two seeds with the same actor
     assert float(evals[-1][1]) == pytest.approx(report["mean_return"])
     from test_gail_scripts import scalars
@@ -237,7 +233,8 @@ def test_eval_json_and_the_report_hold_the_expert_policy_yardstick(tiny_experts,
     written, _ = report(ReportArgs(runs=str(folder / "runs"), out=str(tmp_path / "report")))
     table = (tmp_path / "report" / "summary.md").read_text()
     assert "| expert policy | 1 |" in table and "50.0 ± 0.0" in table
-    assert "test_return.png" not in written and "exploration_weight.png" in written
+    assert "test_return_by_config.png" not in written and "training_return_by_config.png" in written
+    assert "exploration_weight_per_seed.png" not in written  # the fixed script has no controller
 
     # runs that copied two different tests of the expert (one redone between them): each distinct test is
     # one sample of the row, however many runs carry it

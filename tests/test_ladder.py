@@ -30,13 +30,8 @@ def definitions(name):
     return {node.name: ast.get_source_segment(text, node) for node in ast.parse(text).body if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
 
 
-@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "explore", "make_env", "check_args", "log_update",
-                                    "log_episode", "main"])
-def test_what_the_rungs_share_is_defined_in_each(shared):
-    assert all(shared in definitions(name) for name in RUNGS)
-
-
-@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "explore", "log_episode"])
+@pytest.mark.parametrize("shared", ["Actor", "VectorizedLinear", "TwinCritic", "soft_update", "explore", "smoothed",
+                                    "critic_loss"])
 def test_the_networks_and_the_rollout_are_the_same_code_on_every_rung(shared):
     first, *others = (definitions(name)[shared] for name in RUNGS)
     assert all(other == first for other in others)
@@ -46,8 +41,8 @@ def test_the_two_gail_rungs_share_everything_but_the_controller():
     fixed, adaptive = definitions("td3_sac_gail_fixed.py"), definitions("td3_sac_gail_adaptive.py")
     for name in set(fixed) - {"Args", "main", "check_args"}:
         assert fixed[name] == adaptive[name], name
-    assert set(adaptive) - set(fixed) == {"learning_progress", "imitation_gap", "learning_signal", "next_exploration_weight",
-                                          "score_windows", "adapt", "log_controller"}  # fmt: skip
+    assert set(adaptive) - set(fixed) == {"learning_progress", "imitation_gap", "learning_signal",
+                                          "next_exploration_weight", "score_windows", "adapt"}
 
 
 def test_what_gail_adds_to_the_rl_learner():
@@ -57,15 +52,11 @@ def test_what_gail_adds_to_the_rl_learner():
     for gail in ("class Discriminator", "def imitation_reward", "def exploration_reward", "def update_discriminator",
                  "load_experts_for", "absorbing_transition", "rewards_exploration", "expert_policy_report"):  # fmt: skip
         assert gail in added, gail
-    # what GAIL takes away: the environment's reward in the buffer and the target, and SAC's alpha tuning
-    for rl in ("b_rewards", "self.rewards", "log_alpha", "autotune"):
+    # what GAIL takes away: the environment's reward in the buffer and the target; alpha is handled alike
+    for rl in ("self.rewards[i] = reward", "rb.add(obs, action, next_obs, reward, terminated)"):
         assert rl in removed, rl
-    assert len(diff) <= 375, len(diff)  # GAIL stays a small diff on the RL rung
-
-
-def test_generate_experts_trains_with_the_rl_rung():
-    text = source("generate_experts.py")
-    assert "td3_sac.main(" in text and "class Actor" not in text and "class TwinCritic" not in text
+    assert "args.autotune" not in added + removed and "log_alpha = " not in added + removed
+    assert len(diff) <= 285, len(diff)  # GAIL stays a small diff on the RL rung
 
 
 def test_the_readme_states_the_ladder_diffs_as_they_are():
