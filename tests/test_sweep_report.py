@@ -8,14 +8,18 @@ import os
 import shutil
 import sys
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 from conftest import ROOT, assert_input_error, only_run, run_script
 
 import evaluate
-from common.report import collect_runs, config_order, write_periodic_tests
-from evaluate import convergence_episode, expert_surpassing_rate, reward_sd
+import common.report
+from common.report import (CONFIG_COLORS, ReportArgs, collect_runs, config_colors, config_order, report,
+                           write_periodic_tests, write_summary)
+from common.metrics import convergence_episode, expert_surpassing_rate, reward_sd
 
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 from collect_results import controller_trace  # noqa: E402
@@ -100,10 +104,12 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
     result = run_script(folder, "evaluate.py", "report", "--runs", "results", "--out", "report", "--window", 5)
     out = folder / "report"
     for name in ("summary.md", "summary.csv", "table2_expert_surpassing.md", "table2_expert_surpassing.csv", "table2_test_return.md",
-                 "table2_test_return.csv", "time_to_expert.md", "time_to_expert.csv", "reward_curves.png", "reward_curves_steps.png", "exploration_weight.png", "ablation.png"):  # fmt: skip
+                 "table2_test_return.csv", "time_to_expert.md", "time_to_expert.csv", "training_return_by_config.png",
+                 "exploration_weight_per_seed.png", "normalised_return_by_config.png"):  # fmt: skip
         assert (out / name).stat().st_size > 0, name
-    assert (out / "reward_curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert (out / "training_return_by_config.png").read_bytes()[:4] == b"\x89PNG"
     assert "0 run(s) skipped" in result.stdout
+    random_return = json.loads((Path(ROOT) / "experts" / "Hopper-v5.json").read_text())["random_return"]  # R_random
     with open(out / "summary.csv") as file:
         rows = {row["config"]: row for row in csv.DictReader(file)}
     assert set(rows) == {"fixed", "adaptive"}
@@ -118,6 +124,8 @@ def test_report_recomputes_every_table_and_draws_every_plot(sweep):
         assert float(row["mean_return_sd"]) == pytest.approx(np.std(means))
         assert float(row["expert_surpassing_rate"]) == pytest.approx(np.mean(rates))
         assert float(row["reward_sd"]) == pytest.approx(np.mean(sds))
+        scores = [(m - random_return) / (r["expert_mean_return"] - random_return) for m, r in zip(means, reports)]
+        assert float(row["normalized_return"]) == pytest.approx(np.mean(scores))
         convergence = []
         for run in runs:
             with open(run / "episodes.csv") as file:
@@ -154,7 +162,8 @@ def test_collect_writes_the_controller_trace_and_the_report_plots_the_gap(sweep,
     assert [int(r["global_step"]) for r in rows] == [200, 250, 300]
     assert all(float(r["imitation_gap"]) >= 0 and 0 <= float(r["exploration_weight"]) <= 0.5 for r in rows)
     result = run_script(tmp_path, "evaluate.py", "report", "--runs", tmp_path / "collected", "--out", tmp_path / "out", "--window", 5)
-    assert "imitation_gap.png" in result.stdout and (tmp_path / "out" / "imitation_gap.png").read_bytes()[:4] == b"\x89PNG"
+    assert "imitation_gap_per_seed.png" in result.stdout
+    assert (tmp_path / "out" / "imitation_gap_per_seed.png").read_bytes()[:4] == b"\x89PNG"
     traces[0].write_text("global_step,progress\n200,oops\n")
     result = run_script(tmp_path, "evaluate.py", "report", "--runs", tmp_path / "collected", "--out", tmp_path / "out")
     assert "1 run(s) skipped" in result.stdout and "controller.csv: unreadable" in result.stdout
@@ -210,15 +219,52 @@ def test_report_on_an_empty_or_foreign_folder(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def write_fake_run(folder, env_id, config, seed, alpha, test_returns, train_returns):
-    """A run folder as the GAIL scripts write it, with made-up numbers, to pin the report's arithmetic."""
+def write_fake_run(folder, env_id, config, seed, alpha, test_returns, train_returns, adaptive=False):
+    """A run folder as the GAIL scripts write it, with made-up numbers, to pin the report's arithmetic. R_e = 10;
+    an adaptive run's config holds the controller's adaptation_rate, as the adaptive script's does."""
     folder.mkdir(parents=True)
-    (folder / "config.json").write_text(json.dumps({"env_id": env_id, "exp_name": config, "seed": seed, "alpha": alpha}))
+    config_json = {"env_id": env_id, "exp_name": config, "seed": seed, "alpha": alpha}
+    if adaptive:
+        config_json["adaptation_rate"] = 0.05
+    (folder / "config.json").write_text(json.dumps(config_json))
     with open(folder / "episodes.csv", "w", newline="") as file:
         writer = csv.writer(file)
         writer.writerow(["episode", "global_step", "return", "length", "exploration_weight"])
         writer.writerows([i + 1, 100 * (i + 1), r, 100, 0.1 + 0.001 * i] for i, r in enumerate(train_returns))
     (folder / "eval.json").write_text(json.dumps({"returns": test_returns, "expert_mean_return": 10.0}))
+
+
+def figures_drawn(runs, experts, out):
+    """What each figure of the report of `runs` draws: per visible panel its title and its lines' labels,
+    colours and data (a seed's thin line has matplotlib's unlabelled "_child" label)."""
+    drawn, save = {}, common.report._save
+
+    def recording_save(plt, figure, folder, name, **kwargs):
+        drawn[name] = [{"title": axis.get_title(),
+                        "lines": [{"label": line.get_label(), "color": line.get_color(), "x": line.get_xdata(),
+                                   "y": line.get_ydata()} for line in axis.get_lines()]}
+                       for axis in figure.axes if axis.get_visible()]  # fmt: skip
+        return save(plt, figure, folder, name, **kwargs)
+
+    common.report._save = recording_save
+    try:
+        report(ReportArgs(runs=str(runs), out=str(out), experts_dir=str(experts)))
+    finally:
+        common.report._save = save
+    return drawn
+
+
+FAKE_RANDOM_RETURN = 2.0  # R_random of the fake experts: a return of 6 against R_e = 10 scores (6 - 2) / (10 - 2) = 0.5
+
+
+def fake_experts(tmp_path, random_return=FAKE_RANDOM_RETURN):
+    """An --experts-dir whose jsons give each env of the fake runs its R_random."""
+    folder = tmp_path / "experts"
+    folder.mkdir(exist_ok=True)
+    for env_id in ("Hopper-v5", "Walker2d-v5"):
+        meta = {"env_id": env_id, "expert_mean_return": 10.0, "random_return": random_return}
+        (folder / f"{env_id}.json").write_text(json.dumps(meta))
+    return folder
 
 
 def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
@@ -227,15 +273,23 @@ def test_report_by_hand_on_constructed_runs_with_an_alpha_sweep(tmp_path):
         for seed, returns in enumerate(test_returns, 1):
             write_fake_run(runs / f"a{alpha}_{seed}", "Hopper-v5", f"alpha_{alpha}", seed, alpha, returns,
                            [0.0] * 10 + [100.0] * 30)  # fmt: skip
-    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
-    assert "pe_vs_alpha.png" in result.stdout and (tmp_path / "out" / "pe_vs_alpha.png").stat().st_size > 0
+    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5,
+                        "--experts-dir", fake_experts(tmp_path))  # fmt: skip
+    assert "normalised_return_vs_alpha.png" in result.stdout
+    assert (tmp_path / "out" / "normalised_return_vs_alpha.png").stat().st_size > 0
     with open(tmp_path / "out" / "summary.csv") as file:
         rows = {row["config"]: row for row in csv.DictReader(file)}
     low = rows["alpha_0.0001"]
     # seed 1: P_E 50 (15 > 10, 5 is not), mean 10, SD 5; seed 2: P_E 100, mean 11, SD 0
     assert float(low["expert_surpassing_rate"]) == 75.0 and float(low["expert_surpassing_rate_sd"]) == 25.0
     assert float(low["mean_return"]) == 10.5 and float(low["mean_return_sd"]) == 0.5
-    assert float(low["reward_sd"]) == 2.5 and float(low["normalized_return"]) == pytest.approx(1.05)
+    # normalised: seed 1 (10 - 2) / (10 - 2) = 1, seed 2 (11 - 2) / 8 = 1.125
+    assert float(low["reward_sd"]) == 2.5
+    assert float(low["normalized_return"]) == 1.0625 and float(low["normalized_return_sd"]) == 0.0625
+    assert float(low["random_return"]) == FAKE_RANDOM_RETURN
+    text = (tmp_path / "out" / "summary.md").read_text()
+    assert "(R − R_random) / (R̄_e − R_random)" in text and "R_random = 2.0 (Hopper-v5)" in text
+    assert "| 10.5 ± 0.5 (106.2 %, n=2) |" in (tmp_path / "out" / "table2_test_return.md").read_text()
     # the training curve steps from 0 to 100 after episode 10: with W = 5 it converges at episode 15
     assert float(low["convergence_episode"]) == 15.0 and int(low["n_converged"]) == 2
     high = rows["alpha_0.001"]
@@ -248,12 +302,30 @@ def test_the_alpha_plot_needs_two_alphas_above_zero_in_one_env(tmp_path):
     for config, alpha in (("td3_gail", 0.0), ("fixed", 1e-3), ("adaptive", 1e-3), ("ppo_gail", None)):
         write_fake_run(runs / config, "Hopper-v5", config, 1, alpha, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
     write_fake_run(runs / "other_env", "Walker2d-v5", "alpha_1e-4", 1, 1e-4, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
-    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
-    assert "ablation.png" in result.stdout and "pe_vs_alpha.png" not in result.stdout
-    assert not (tmp_path / "out" / "pe_vs_alpha.png").exists()
+    flags = ["--runs", runs, "--out", tmp_path / "out", "--window", 5, "--experts-dir", fake_experts(tmp_path)]
+    result = run_script(tmp_path, "evaluate.py", "report", *flags)
+    assert "normalised_return_by_config.png" in result.stdout and "_vs_alpha.png" not in result.stdout
+    assert not list((tmp_path / "out").glob("*_vs_alpha.png"))
     write_fake_run(runs / "second_alpha", "Hopper-v5", "alpha_1e-2", 1, 1e-2, [5.0, 15.0], [0.0] * 10 + [100.0] * 30)
-    result = run_script(tmp_path, "evaluate.py", "report", "--runs", runs, "--out", tmp_path / "out", "--window", 5)
-    assert "pe_vs_alpha.png" in result.stdout and (tmp_path / "out" / "pe_vs_alpha.png").stat().st_size > 0
+    result = run_script(tmp_path, "evaluate.py", "report", *flags)
+    for name in ("normalised_return_vs_alpha.png", "expert_surpassing_vs_alpha.png"):  # 15 > R_e: P_E is 50 %
+        assert name in result.stdout and (tmp_path / "out" / name).stat().st_size > 0
+
+
+def test_a_figure_or_panel_of_a_p_e_of_0_everywhere_is_left_out(tmp_path):
+    runs = tmp_path / "runs"
+    for config, alpha, returns in (("fixed", 1e-3, [5.0, 9.0]), ("alpha_1e-2", 1e-2, [4.0, 6.0])):  # all below R_e = 10
+        write_fake_run(runs / config, "Hopper-v5", config, 1, alpha, returns, [0.0] * 30)
+    write_fake_run(runs / "walker", "Walker2d-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)  # P_E 50 %
+    experts = fake_experts(tmp_path)
+    written, _ = report(ReportArgs(runs=str(runs), out=str(tmp_path / "out"), experts_dir=str(experts)))
+    assert "normalised_return_vs_alpha.png" in written and "expert_surpassing_vs_alpha.png" not in written
+    assert "normalised_return_by_config.png" in written and "expert_surpassing_by_config.png" in written
+    drawn = figures_drawn(runs, experts, tmp_path / "drawn")
+    assert [axis["title"] for axis in drawn["expert_surpassing_by_config.png"]] == ["Walker2d-v5"]  # Hopper's P_E is 0
+    shutil.rmtree(runs / "walker")
+    written, _ = report(ReportArgs(runs=str(runs), out=str(tmp_path / "out2"), experts_dir=str(experts)))
+    assert "expert_surpassing_by_config.png" not in written
 
 
 def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reached(tmp_path):
@@ -267,17 +339,20 @@ def test_the_periodic_test_table_averages_the_seeds_at_the_steps_they_all_reache
     write_fake_run(runs / "no_periodic", "Walker2d-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
     out = tmp_path / "out"
     out.mkdir()
-    assert write_periodic_tests(collect_runs(str(runs))[0], str(out)) == ["periodic_tests.md", "periodic_tests.csv"]
+    experts = str(fake_experts(tmp_path))
+    written = write_periodic_tests(collect_runs(str(runs), experts)[0], str(out))
+    assert written == ["periodic_tests.md", "periodic_tests.csv"]
     with open(out / "periodic_tests.csv") as file:
         rows = {(row["config"], int(row["global_step"])): row for row in csv.DictReader(file)}
     assert set(rows) == {("fixed", 50), ("fixed", 100), ("adaptive", 50), ("adaptive", 100), ("adaptive", 150)}  # 150: seed 1 stopped
     assert float(rows["fixed", 100]["mean_return"]) == 8.0 and float(rows["fixed", 100]["mean_return_sd"]) == 2.0
-    assert int(rows["fixed", 100]["n"]) == 2 and float(rows["fixed", 100]["percent_of_expert_mean"]) == 80.0  # R_e = 10
+    # normalised, with R_e = 10 and R_random = 2: (6 - 2) / 8 = 0.5 and (10 - 2) / 8 = 1, so 0.75
+    assert int(rows["fixed", 100]["n"]) == 2 and float(rows["fixed", 100]["normalized_return"]) == 0.75
     text = (out / "periodic_tests.md").read_text()
     assert "| env steps | fixed (n=2) | adaptive (n=1) |" in text
-    assert "| 100 | 8 ± 2 (80.0 %) | 9 ± 0 (90.0 %) |" in text and "| 150 | - | 11 ± 0 (110.0 %) |" in text
+    assert "| 100 | 8 ± 2 (75.0 %) | 9 ± 0 (87.5 %) |" in text and "| 150 | - | 11 ± 0 (112.5 %) |" in text
     assert "Walker2d-v5" not in text  # no periodic tests, no table
-    assert write_periodic_tests(collect_runs(str(runs / "no_periodic"))[0], str(tmp_path / "none")) == []
+    assert write_periodic_tests(collect_runs(str(runs / "no_periodic"), experts)[0], str(tmp_path / "none")) == []
 
 
 def test_a_test_made_past_its_checkpoint_shares_the_checkpoints_row(tmp_path):
@@ -292,10 +367,11 @@ def test_a_test_made_past_its_checkpoint_shares_the_checkpoints_row(tmp_path):
             csv.writer(file).writerows([["global_step", "mean_return"], *tests])
     out = tmp_path / "out"
     out.mkdir()
-    write_periodic_tests(collect_runs(str(runs))[0], str(out))
+    write_periodic_tests(collect_runs(str(runs), str(fake_experts(tmp_path)))[0], str(out))
     text = (out / "periodic_tests.md").read_text()
-    assert "| 50 | 3 ± 0 (30.0 %, at 51) | 2 ± 0 (20.0 %) |" in text  # ppo_gail's column first, in the paper's order
-    assert "| 100 | 7 ± 0 (70.0 %, at 102) | 6 ± 0 (60.0 %) |" in text and "| 150 | 9 ± 0 (90.0 %, at 153) | - |" in text
+    assert "| 50 | 3 ± 0 (12.5 %, at 51) | 2 ± 0 (0.0 %) |" in text  # ppo_gail's column first, in the paper's order
+    assert "| 100 | 7 ± 0 (62.5 %, at 102) | 6 ± 0 (50.0 %) |" in text
+    assert "| 150 | 9 ± 0 (87.5 %, at 153) | - |" in text
     with open(out / "periodic_tests.csv") as file:
         rows = {(row["config"], int(row["checkpoint"])): int(row["global_step"]) for row in csv.DictReader(file)}
     assert rows == {("fixed", 50): 50, ("fixed", 100): 100, ("ppo_gail", 50): 51, ("ppo_gail", 100): 102, ("ppo_gail", 150): 153}
@@ -495,8 +571,149 @@ def test_the_report_check_names_a_stale_or_missing_file(tmp_path):
     report_dir = tmp_path / "results" / "table2" / "report"
     (report_dir / "summary.md").write_text("stale\n")
     (report_dir / "time_to_expert.csv").unlink()
+    (report_dir / "a_renamed_figure.png").write_bytes(b"old")
     result = run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results", "--check", check=False)
     assert result.returncode == 1
     assert "summary.md: differs" in result.stdout and "time_to_expert.csv: not committed" in result.stdout
+    assert "a_renamed_figure.png: no longer made by the report" in result.stdout
+    assert f"{tmp_path / 'results' / 'summary'}/headline.png: not committed" in result.stdout  # drawn from table2's runs
     run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results")  # rewriting makes it pass again
+    assert not (report_dir / "a_renamed_figure.png").exists()
+    assert (tmp_path / "results" / "summary" / "table2_compact.md").exists()
     assert run_script(tmp_path, "benchmarks/reports.py", "--results", tmp_path / "results", "--check").returncode == 0
+
+
+def test_w_and_the_gap_are_drawn_only_for_configurations_with_a_controller(tmp_path):
+    runs, experts = tmp_path / "runs", fake_experts(tmp_path)
+    # every fake run logs w = 0.1 + 0.001 i at its episode i, but only an adaptive run has a controller
+    write_fake_run(runs / "fixed", "Hopper-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+    for seed in (1, 2):
+        write_fake_run(runs / f"adaptive_{seed}", "Hopper-v5", "adaptive", seed, 1e-3, [5.0, 15.0], [0.0] * 30,
+                       adaptive=True)  # fmt: skip
+    (panel,) = figures_drawn(runs, experts, tmp_path / "out")["exploration_weight_per_seed.png"]
+    labelled = [line for line in panel["lines"] if not line["label"].startswith("_")]
+    assert [line["label"] for line in labelled] == ["adaptive (n=2)"]
+    assert labelled[0]["color"] == CONFIG_COLORS["adaptive"]
+    assert len(panel["lines"]) == 3  # a thin line per seed under the mean, and nothing for fixed
+    for line in panel["lines"]:  # nothing drawn past the data
+        assert 0.1 <= min(line["y"]) and max(line["y"]) <= 0.1 + 0.001 * 29 + 1e-12
+    shutil.rmtree(runs / "adaptive_1")
+    shutil.rmtree(runs / "adaptive_2")
+    written, _ = report(ReportArgs(runs=str(runs), out=str(tmp_path / "out2"), experts_dir=str(experts)))
+    assert "exploration_weight_per_seed.png" not in written and "imitation_gap_per_seed.png" not in written
+
+
+def test_training_curves_average_the_seeds_only_on_the_steps_all_of_them_reached(tmp_path):
+    runs, experts = tmp_path / "runs", fake_experts(tmp_path)
+    write_fake_run(runs / "short", "Hopper-v5", "fixed", 1, 1e-3, [5.0], [0.0] * 10)  # episodes end at steps 100..1000
+    write_fake_run(runs / "long", "Hopper-v5", "fixed", 2, 1e-3, [5.0], [10.0] * 20)  # 100..2000
+    (panel,) = figures_drawn(runs, experts, tmp_path / "out")["training_return_by_config.png"]
+    (mean,) = [line for line in panel["lines"] if line["label"] == "fixed (n=2)"]
+    assert mean["x"][0] == 100 and mean["x"][-1] == 1000  # the shorter seed's end, not the longer's
+    assert np.allclose(mean["y"], 5.0)  # (0 + 10) / 2 at every step both reached
+    seeds = [line for line in panel["lines"] if line["label"].startswith("_")]
+    assert sorted(line["x"][-1] for line in seeds) == [1000, 2000]  # each seed drawn whole, on its own
+    assert {line["color"] for line in seeds} == {CONFIG_COLORS["fixed"]}
+    assert not (tmp_path / "out" / "reward_curves.png").exists()  # no figure against the episode index
+
+
+def test_a_configuration_keeps_its_colour_in_every_report(tmp_path):
+    experts = fake_experts(tmp_path)
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder, configs in ((first, ("fixed", "adaptive")),
+                            (second, ("alpha_1e-2", "adaptive", "brand_new", "another_new"))):  # fmt: skip
+        for config in configs:
+            write_fake_run(folder / config, "Hopper-v5", config, 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+    colours = []
+    for folder in (first, second):
+        (panel,) = figures_drawn(folder, experts, tmp_path / f"out_{folder.name}")["training_return_by_config.png"]
+        by_config = [line for line in panel["lines"] if " (n=" in line["label"]]
+        colours.append({line["label"].split(" (n=")[0]: line["color"] for line in by_config})
+    assert colours[0]["adaptive"] == colours[1]["adaptive"] == CONFIG_COLORS["adaptive"]
+    assert len(set(colours[1].values())) == 4  # names outside the mapping get colours of their own too
+    assert config_colors(["brand_new"])["brand_new"] == config_colors(["fixed", "brand_new", "adaptive"])["brand_new"]
+    for folder in glob.glob(os.path.join(ROOT, "results", "*", "")):  # each committed report: distinct, mapped
+        paths = glob.glob(os.path.join(folder, "**", "config.json"), recursive=True)
+        names = {json.load(open(path))["exp_name"] for path in paths}
+        if names:
+            assert names <= set(CONFIG_COLORS) and len(set(config_colors(sorted(names)).values())) == len(names), folder
+
+
+def test_the_report_needs_each_envs_random_return(tmp_path):
+    runs = tmp_path / "runs"
+    write_fake_run(runs / "fixed", "Hopper-v5", "fixed", 1, 1e-3, [5.0, 15.0], [0.0] * 30)
+    experts = tmp_path / "experts"
+    experts.mkdir()
+    flags = ["report", "--runs", runs, "--out", tmp_path / "out", "--experts-dir"]
+    (experts / "Hopper-v5.json").write_text(json.dumps({"env_id": "Hopper-v5", "expert_mean_return": 10.0}))
+    result = run_script(tmp_path, "evaluate.py", *flags, experts, check=False)
+    assert_input_error(result, "Hopper-v5.json records no random_return", "R_random")
+    (experts / "Hopper-v5.json").write_text(json.dumps({"env_id": "Hopper-v5", "random_return": "low"}))
+    result = run_script(tmp_path, "evaluate.py", *flags, experts, check=False)
+    assert_input_error(result, "random_return 'low' is not a finite number")
+    result = run_script(tmp_path, "evaluate.py", *flags, tmp_path, check=False)
+    assert_input_error(result, "Hopper-v5.json: not found", "--experts-dir")
+
+
+def test_every_shipped_expert_records_its_random_return():
+    import generate_experts
+
+    for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):
+        meta = json.loads(open(path).read())
+        assert np.isfinite(meta["random_return"]), path
+        assert generate_experts.clearly_above_random(meta["expert_mean_return"], meta["random_return"]), path
+        if meta["env_id"] in ("Hopper-v5", "Walker2d-v5"):  # quick to re-measure: 100 short random episodes each
+            assert evaluate.random_policy_return(meta["env_id"], meta["args"]["seed"]) == meta["random_return"]
+
+
+def summary_runs(tmp_path):
+    """fixed and adaptive on two envs with seeds 1-3, and a configuration run on Hopper only. With R_e = 10 and
+    R_random = 2, a test return R scores (R - 2) / 8: fixed scores 1, 0.5, 0.75 on Hopper and 0, 1, 0.25 on Walker."""
+    runs = tmp_path / "runs"
+    returns = {("Hopper-v5", "fixed"): [10.0, 6.0, 8.0], ("Walker2d-v5", "fixed"): [2.0, 10.0, 4.0],
+               ("Hopper-v5", "adaptive"): [10.0, 10.0, 10.0], ("Walker2d-v5", "adaptive"): [6.0, 10.0, 14.0],
+               ("Hopper-v5", "adaptive_old_defaults"): [4.0, 4.0, 4.0]}  # fmt: skip
+    for (env_id, config), values in returns.items():
+        for seed, value in enumerate(values, 1):
+            write_fake_run(runs / env_id / config / str(seed), env_id, config, seed, 1e-3, [value], [0.0] * 30,
+                           adaptive=config != "fixed")  # fmt: skip
+    return collect_runs(str(runs), str(fake_experts(tmp_path)))[0]
+
+
+def test_the_summary_aggregates_table_ii_with_rliable_the_same_on_every_build(tmp_path):
+    runs = summary_runs(tmp_path)
+    state = np.random.get_state()[1].copy()
+    written = write_summary(runs, str(tmp_path / "a"))
+    assert np.array_equal(np.random.get_state()[1], state)  # the bootstrap's seed leaves the global generator be
+    assert {"headline.png", "aggregate.png", "table2_compact.md"} <= set(written)
+    with open(tmp_path / "a" / "aggregate.csv") as file:
+        rows = {row.pop("config"): {key: float(value) for key, value in row.items()} for row in csv.DictReader(file)}
+    # fixed's six scores: the IQM drops the lowest and the highest, (0.25 + 0.5 + 0.75 + 1) / 4; the optimality
+    # gap is the mean shortfall below 1, (0 + 0.5 + 0.25 + 1 + 0 + 0.75) / 6
+    assert rows["fixed"]["iqm"] == pytest.approx(0.625) and rows["fixed"]["optimality_gap"] == pytest.approx(2.5 / 6)
+    assert rows["fixed"]["runs"] == 6 and set(rows) == {"fixed", "adaptive"}
+    for row in rows.values():
+        assert row["iqm_low"] <= row["iqm"] <= row["iqm_high"]
+        assert row["optimality_gap_low"] <= row["optimality_gap"] <= row["optimality_gap_high"]
+    assert rows["adaptive"]["iqm_low"] < rows["adaptive"]["iqm_high"]  # an interval, not a point
+    table = (tmp_path / "a" / "table2_compact.md").read_text()
+    assert "| env | fixed (n=3) | adaptive (n=3) |" in table
+    assert "| Hopper-v5 | 75.0 ± 20.4 | 100.0 ± 0.0 |" in table
+    assert "| Walker2d-v5 | 41.7 ± 42.5 | 100.0 ± 40.8 |" in table
+    low, high = 100 * rows["fixed"]["iqm_low"], 100 * rows["fixed"]["iqm_high"]
+    assert f"| IQM (95 % CI) | 62.5 ({low:.1f} to {high:.1f})" in table
+    assert "left out: adaptive_old_defaults" in table and "(R − R_random) / (R̄_e − R_random)" in table
+    write_summary(runs, str(tmp_path / "b"))
+    for name in written:  # reproducible byte for byte, the figures and the bootstrap's intervals included
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_the_report_and_the_evaluator_do_not_import_each_other():
+    import ast
+
+    for name in ("common/report.py", "common/metrics.py"):
+        tree = ast.parse(open(os.path.join(ROOT, name)).read())
+        imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
+        imported |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+        assert "evaluate" not in imported, name
+    assert evaluate.test_report is common.report.test_report  # one metric, reached from both
