@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch.distributions import AffineTransform, Normal, TanhTransform, TransformedDistribution
 
+import td3_sac as rl
 import td3_sac_gail_adaptive as adaptive
 import td3_sac_gail_fixed as fixed
 from td3_sac_gail_fixed import Actor, Discriminator, TwinCritic, exploration_reward, gradient_penalty_of, imitation_reward
@@ -176,3 +177,43 @@ def test_task_defaults_come_from_how_the_expert_episodes_end(module):
     assert module.defaults_from_experts(np.array([0, 0, 1, 0, 0, 1, 0, 1], dtype=bool), 3) == ("airl", False)
     assert module.defaults_from_experts(np.zeros(3000, dtype=bool), 3) == ("gail", True)
     assert module.defaults_from_experts(np.array([1, 0, 0, 0], dtype=bool), 3) == ("gail", True)  # 1 of 3 episodes
+
+
+class KnownCritic(torch.nn.Module):
+    """Q_1(s, a) = s_0 + a_0 and Q_2 = s_0 + 2 a_0: the twin critics' (2, B) values are known by hand."""
+
+    def forward(self, obs, action):
+        return torch.stack([obs[:, 0] + action[:, 0], obs[:, 0] + 2 * action[:, 0]])
+
+
+def test_the_target_bootstraps_through_s_abs_with_its_one_action_and_no_entropy():
+    # s' = (s'_0, indicator): a real state, then s_abs (indicator 1), then a real state after a termination
+    next_obs = torch.tensor([[1.0, 0.0], [5.0, 1.0], [2.0, 0.0]])
+    next_actions, next_log_prob = torch.tensor([[0.5], [0.9], [-1.0]]), torch.tensor([-2.0, -7.0, 3.0])
+    rewards, terminations, absorbing_action = torch.tensor([1.0, 0.5, -1.0]), torch.tensor([0.0, 0.0, 1.0]), torch.tensor([0.25])
+    target = fixed.critic_target(KnownCritic(), next_obs, next_actions, next_log_prob, rewards, terminations, alpha=0.1,
+                                 gamma=0.9, absorbing_action=absorbing_action)
+    real = 1.0 + 0.9 * (min(1.0 + 0.5, 1.0 + 1.0) - 0.1 * -2.0)  # y = r + gamma (min_j Q_j - alpha log pi)
+    absorbing = 0.5 + 0.9 * min(5.0 + 0.25, 5.0 + 0.5)  # a_abs in place of a', no entropy term at s_abs
+    terminal = -1.0  # a termination cuts the bootstrap
+    torch.testing.assert_close(target, torch.tensor([real, absorbing, terminal]))
+
+
+def test_the_rl_target_is_the_soft_td3_target():
+    next_obs, next_actions = torch.tensor([[1.0], [3.0]]), torch.tensor([[0.5], [-1.0]])
+    target = rl.critic_target(KnownCritic(), next_obs, next_actions, torch.tensor([-2.0, 1.0]), torch.tensor([1.0, 2.0]),
+                              torch.tensor([0.0, 1.0]), alpha=0.1, gamma=0.9)
+    torch.testing.assert_close(target, torch.tensor([1.0 + 0.9 * (1.5 + 0.2), 2.0]))
+
+
+def test_the_critic_loss_sums_the_twin_critics_mean_squared_errors():
+    q_values, target = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 1.0]]), torch.tensor([1.0, 0.0, 2.0])
+    expected = (0 + 4 + 1) / 3 + (1 + 0 + 1) / 3
+    assert float(fixed.critic_loss(q_values, target)) == pytest.approx(expected)
+    assert float(rl.critic_loss(q_values, target)) == pytest.approx(expected)
+
+
+def test_the_actor_loss_leaves_s_abs_out():
+    values, real = torch.tensor([2.0, -4.0, 100.0]), torch.tensor([1.0, 1.0, 0.0])  # the last row is s_abs
+    assert float(fixed.masked_mean(values, real)) == pytest.approx(-1.0)
+    assert float(fixed.masked_mean(values, torch.zeros(3))) == 0.0  # a batch of s_abs alone: no actor signal
