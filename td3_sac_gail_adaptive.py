@@ -26,7 +26,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for
+from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for, load_random_return
 from common.experiment import NonFiniteError  # noqa: F401 (for callers)
 from common.files import InputError
 
@@ -515,6 +515,7 @@ def main(args: Args):
     expert_obs = torch.as_tensor(np.pad(expert["observations"], ((0, 0), (0, 1))), device=device)  # indicator 0
     expert_actions = torch.as_tensor(expert["actions"], device=device)
     expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
+    random_return = load_random_return(args.expert_path)  # R_random, the normalised return's floor, where recorded
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
     expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # the statistics are fixed: standardise once
     absorbing_obs, absorbing_action = disc.absorbing_state()
@@ -536,6 +537,9 @@ def main(args: Args):
     alpha = log_alpha.detach().exp() if args.autotune else args.alpha
     exploration_weight = saved.get("exploration_weight", args.exploration_weight)  # w_t, starting at w_0
     exploration_std = args.exploration_noise * actor.action_scale
+
+    def score(returns):  # P_E against R_e; the normalised return (R - R_random) / (R_e - R_random)
+        return evaluate.test_report(returns, expert_mean_return, random_return)
 
     def test_policy(obs):
         """a = tanh(mean(s)) for the test protocol, whose env gives s without the indicator: 0, a real state."""
@@ -587,7 +591,7 @@ def main(args: Args):
                                                        expert_actions, since // args.adapt_window)
             run.log(controller_log)
 
-        run.periodic_test(test_policy, expert_mean_return, exploration_weight)
+        run.periodic_test(test_policy, score, exploration_weight)
         if terminated or truncated:
             obs = run.end_episode(info, exploration_weight)
         run.after_step(obs)
@@ -596,8 +600,7 @@ def main(args: Args):
              "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
              "exploration_weight": exploration_weight}
     train_time_s = run.finish(obs, model, test_policy, lambda returns: {
-        **evaluate.test_report(returns, expert_mean_return),
-        "expert_policy": evaluate.expert_policy_report(args.expert_path, expert_mean_return)})  # the yardstick for P_E
+        **score(returns), "expert_policy": evaluate.expert_policy_report(args.expert_path, expert_mean_return)})
     return actor, train_time_s
 
 

@@ -676,17 +676,14 @@ class Run:
         return evaluate.run_test_episodes(policy, self.args.env_id, self.args.seed, episodes, stream=self.args.test_stream,
                                           video_folder=self.videos, video_prefix=prefix)
 
-    def periodic_test(self, policy, expert_mean_return: Optional[float] = None, exploration_weight="") -> None:
+    def periodic_test(self, policy, score=None, exploration_weight="") -> None:
         """Every --eval-every steps, a test into evals.csv, the eval/* scalars and the console; the training RNG
-        is not touched. P_E and the normalised return need the expert's R_e; w is the GAIL scripts'."""
+        is not touched. `score(returns)`: the GAIL scripts' numbers (P_E, the normalised return); w is theirs too."""
         step = self.global_step
         if not self.args.eval_every or step % self.args.eval_every:
             return
         returns = self.test(policy, self.args.eval_every_episodes, f"step{step}")
-        if expert_mean_return is None:
-            report = {"mean_return": float(np.mean(returns)), "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns)}
-        else:
-            report = evaluate.test_report(returns, expert_mean_return)
+        report = (score or return_stats)(returns)
         keys = [key for key in EVALS_HEADER[1:-1] if key in report]
         self.logs.test([step, *(report.get(key, "") for key in EVALS_HEADER[1:-1]), exploration_weight])
         for key in keys:
@@ -751,8 +748,7 @@ class Run:
         save_torch({**model, "args": asdict(self.args)}, os.path.join(self.dir, "model.pt"), "the model")
         if self.args.eval_episodes > 0:
             returns = self.test(policy, self.args.eval_episodes, "final")
-            numbers = report(returns) if report else {"mean_return": float(np.mean(returns)),
-                                                      "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns)}
+            numbers = (report or return_stats)(returns)
             result = {"env_id": self.args.env_id, "seed": self.args.seed, "run_name": self.name, **numbers,
                       "returns": [float(r) for r in returns], "train_time_s": train_time_s,
                       "convergence_episode": evaluate.convergence_episode(self.training_returns)}
@@ -764,6 +760,11 @@ class Run:
         self.writer.close()
         print(f"run folder: {self.dir}", flush=True)
         return train_time_s
+
+
+def return_stats(returns) -> dict:
+    """A test's numbers without an expert: the mean return, the reward SD and the episodes."""
+    return {"mean_return": float(np.mean(returns)), "reward_sd": evaluate.reward_sd(returns), "episodes": len(returns)}
 
 
 def describe(report: dict) -> str:
