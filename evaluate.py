@@ -25,7 +25,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from common.envs import derived_seeds, make_checked_env
+from common.envs import check_video, derived_seeds, make_checked_env
 from common.expert_data import load_expert_mean_return, load_experts, load_random_return  # noqa: F401 (for scripts too)
 from common.files import InputError, fail, read_json_object, write_json_atomic
 from common.metrics import (  # noqa: F401 (the metrics, docs/algorithm.md §7; the scripts call evaluate.<name>)
@@ -234,7 +234,6 @@ def evaluate_checkpoint(args: Args) -> dict:
         os.makedirs(folder, exist_ok=True)
     except OSError as error:
         raise InputError(f"--out {folder}: cannot make the folder ({error.strerror or error})") from None
-    from common.experiment import check_video
 
     video_folder = os.path.join(folder, "videos") if check_video(env_id, args.capture_video) else None
     endings: list[tuple[int, bool]] = []

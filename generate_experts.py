@@ -30,6 +30,7 @@ import evaluate
 import td3_sac
 from common.envs import derived_seeds, make_checked_env
 from common.expert_data import import_minari, load_experts, minari_root, save_experts, save_minari
+from common import experiment
 from common.experiment import Interrupted
 from common.files import InputError, fail, read_json_object, save_npz, save_torch
 
@@ -279,33 +280,15 @@ def worker_main(args: Args, seeds: list[int]) -> None:
 
 
 def check_args(args: Args) -> None:
-    checks = [
-        (args.num_seeds >= 1, "--num-seeds must be >= 1"),
-        (args.seed >= 0, "--seed must be >= 0"),
-        (args.hidden_dim >= 1, "--hidden-dim must be >= 1"),
-        (all(0 < lr < math.inf for lr in (args.policy_lr, args.q_lr)), "--policy-lr and --q-lr must be finite and > 0"),
-        (all(0 <= x < math.inf for x in (args.exploration_noise, args.target_noise, args.noise_clip)),
-         "--exploration-noise, --target-noise and --noise-clip must be finite and >= 0"),
-        (args.workers >= 1, "--workers must be >= 1"),
-        (args.total_timesteps >= 1, "--total-timesteps must be >= 1"),
-        (args.batch_size >= 1, "--batch-size must be >= 1"),
-        (args.buffer_size >= 1, "--buffer-size must be >= 1"),
-        (args.learning_starts >= 0, "--learning-starts must be >= 0"),
-        (args.policy_frequency >= 1, "--policy-frequency must be >= 1"),
-        (args.reseed_every >= 1, "--reseed-every must be >= 1"),
-        (args.rollout_episodes >= 1, "--rollout-episodes must be >= 1"),
+    """One-line errors for invalid settings: the ranges td3_sac.py checks, and the driver's own."""
+    experiment.check(experiment.flag_checks(args) + [
+        (args.alpha > 0 or not args.autotune, "--alpha must be > 0 with --autotune"),
+        (args.num_seeds >= 1 and args.workers >= 1, "--num-seeds and --workers must be >= 1"),
+        (args.rollout_episodes >= 1 and args.check_every >= 1, "--rollout-episodes and --check-every must be >= 1"),
         (1 <= args.num_expert_episodes <= args.num_seeds * args.rollout_episodes,
          "--num-expert-episodes must be between 1 and num_seeds * rollout_episodes"),
-        (0 < args.alpha < math.inf, "--alpha must be finite and > 0"),
-        (0 < args.tau <= 1, "--tau must be in (0, 1]"),
-        (0 <= args.gamma <= 1, "--gamma must be in [0, 1]"),
-        (args.checkpoint_every >= 1, "--checkpoint-every must be >= 1"),
-        (args.check_every >= 1, "--check-every must be >= 1"),
         (args.target_return is None or math.isfinite(args.target_return), "--target-return must be finite"),
-    ]  # fmt: skip
-    for ok, message in checks:
-        if not ok:
-            raise InputError(message)
+    ])
 
 
 RUN_ONLY_FIELDS = ("workers", "torch_threads", "cuda", "checkpoint_every", "overwrite", "minari_dataset_id")  # how it runs, not what it makes

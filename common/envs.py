@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from common.files import InputError
@@ -31,3 +33,34 @@ def make_checked_env(env_id: str, **kwargs):
         env.close()
         raise InputError(f"--env-id: {env_id!r} needs 1-D Box observation and action spaces")
     return env
+
+
+EXTRAS_INSTALL = "pip install -r requirements-extras.txt -c constraints.txt"
+
+
+def check_video(env_id: str, capture_video: bool) -> bool:
+    """--capture-video: moviepy and a renderer that works here, headless included (MUJOCO_GL=egl unless
+    set), or one line saying what is missing."""
+    if not capture_video:
+        return False
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import moviepy  # noqa: F401 (gymnasium's RecordVideo writes with it)
+    except ImportError:
+        raise InputError(f"--capture-video: writing videos needs the optional moviepy package: {EXTRAS_INSTALL}") from None
+    import gymnasium as gym
+
+    try:
+        env = gym.make(env_id, render_mode="rgb_array")
+        env.reset(seed=0)
+        frame = env.render()
+        env.close()
+    except gym.error.Error:  # not the renderer: the env id itself
+        make_checked_env(env_id).close()
+        raise
+    except Exception as error:  # a GL backend that cannot start fails at the env's import or its first frame
+        raise InputError(f"--capture-video: no working renderer for {env_id} (MUJOCO_GL={os.environ['MUJOCO_GL']}: {type(error).__name__}: "
+                         f"{error}); install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL to egl or osmesa") from None  # fmt: skip
+    if frame is None or getattr(frame, "size", 0) == 0:
+        raise InputError(f"--capture-video: {env_id} renders no frame")
+    return True

@@ -24,7 +24,7 @@ import torch
 from torch.utils.tensorboard import SummaryWriter
 
 import evaluate
-from common.envs import derived_seeds
+from common.envs import EXTRAS_INSTALL, check_video, derived_seeds  # noqa: F401 (check_video: for ppo_gail.py)
 from common.files import InputError, atomic_write, fail, save_torch, write_json_atomic
 
 
@@ -205,39 +205,6 @@ def open_run(args, checkpoint: Optional[dict]):
     if checkpoint is None:
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in asdict(args).items()))
     return run_dir, run_name, writer
-
-
-EXTRAS_INSTALL = "pip install -r requirements-extras.txt -c constraints.txt"
-
-
-def check_video(env_id: str, capture_video: bool) -> bool:
-    """--capture-video: moviepy and a renderer that works here, headless included (MUJOCO_GL=egl unless
-    set), or one line saying what is missing."""
-    if not capture_video:
-        return False
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    try:
-        import moviepy  # noqa: F401 (gymnasium's RecordVideo writes with it)
-    except ImportError:
-        raise InputError(f"--capture-video: writing videos needs the optional moviepy package: {EXTRAS_INSTALL}") from None
-    import gymnasium as gym
-
-    from common.envs import make_checked_env
-
-    try:
-        env = gym.make(env_id, render_mode="rgb_array")
-        env.reset(seed=0)
-        frame = env.render()
-        env.close()
-    except gym.error.Error:  # not the renderer: the env id itself
-        make_checked_env(env_id).close()
-        raise
-    except Exception as error:  # a GL backend that cannot start fails at the env's import or its first frame
-        raise InputError(f"--capture-video: no working renderer for {env_id} (MUJOCO_GL={os.environ['MUJOCO_GL']}: {type(error).__name__}: "
-                         f"{error}); install EGL (libegl1) or OSMesa (libosmesa6) and set MUJOCO_GL to egl or osmesa") from None  # fmt: skip
-    if frame is None or getattr(frame, "size", 0) == 0:
-        raise InputError(f"--capture-video: {env_id} renders no frame")
-    return True
 
 
 def import_wandb():
