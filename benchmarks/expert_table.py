@@ -1,4 +1,4 @@
-"""The README's table of shipped experts, from experts/*.json, with the expert policy's own test
+"""The shipped-experts table of docs/experts.md, from experts/*.json, with the expert policy's own test
 (experts/<env-id>/eval.json, written by `evaluate.py --checkpoint experts/<env-id>/model.pt`).
 
     python benchmarks/expert_table.py
@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def main() -> None:
     import argparse
 
-    argparse.ArgumentParser(description="Print the README's table of shipped experts (markdown), from experts/*.json.").parse_args()
+    argparse.ArgumentParser(description="Print the shipped-experts table of docs/experts.md (markdown), from experts/*.json.").parse_args()
     print("| environment | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts | expert policy's test: mean ± SD, P_E (the yardstick) |")
     print("|---|---|---|---|---|---|---|---|")
     for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):
