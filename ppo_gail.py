@@ -28,7 +28,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for
+from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for, load_random_return
 from common.experiment import NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
@@ -320,6 +320,7 @@ def main(args: Args) -> None:
     expert_obs = torch.as_tensor(expert["observations"], device=device)
     expert_actions = torch.as_tensor(expert["actions"], device=device)
     expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
+    random_return = load_random_return(args.expert_path)  # R_random, the normalised return's floor, where recorded
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
     expert_inputs_all = disc.normalize(expert_obs, expert_actions)
     disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr)
@@ -500,7 +501,7 @@ def main(args: Args) -> None:
         if args.eval_every and global_step // args.eval_every > (global_step - batch_size) // args.eval_every:  # a multiple was crossed
             sync_obs_stats()
             test = evaluate.test_report(evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_every_episodes,
-                                                                 video_folder=video_folder, video_prefix=f"step{global_step}", stream=args.test_stream), expert_mean_return)
+                                                                 video_folder=video_folder, video_prefix=f"step{global_step}", stream=args.test_stream), expert_mean_return, random_return)
             log_test(writer, logs, global_step, test)
 
         if experiment.stop_requested() or global_step - last_checkpoint_step >= args.checkpoint_every:
@@ -525,7 +526,7 @@ def main(args: Args) -> None:
     # evaluation: the shared test protocol of evaluate.py
     if args.eval_episodes > 0:
         returns = evaluate.run_test_episodes(test_policy, args.env_id, args.seed, args.eval_episodes, stream=args.test_stream, video_folder=video_folder, video_prefix="final")
-        report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return)}
+        report = {"env_id": args.env_id, "seed": args.seed, "run_name": run_name, **evaluate.test_report(returns, expert_mean_return, random_return)}
         report["convergence_episode"] = evaluate.convergence_episode(state["training_returns"])
         report["train_time_s"] = state["train_time_s"]
         report["expert_policy"] = evaluate.expert_policy_report(args.expert_path, expert_mean_return)  # the yardstick

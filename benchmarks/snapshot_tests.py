@@ -28,7 +28,7 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from common.experiment import EVALS_HEADER  # noqa: E402
-from common.expert_data import load_expert_mean_return  # noqa: E402
+from common.expert_data import load_expert_mean_return, load_random_return  # noqa: E402
 from common.files import InputError, fail  # noqa: E402
 import evaluate  # noqa: E402
 
@@ -132,6 +132,7 @@ def test_snapshots(run_dir: str, args: Args) -> list[dict]:
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
     expert_mean_return = load_expert_mean_return(os.path.join(args.experts_dir, f"{env_id}.json"), env_id, obs_dim, act_dim)
+    random_return = load_random_return(os.path.join(args.experts_dir, f"{env_id}.json"))
     have = taken(run_dir)
     missing = [m for m in range(args.every, max(have, default=0), args.every) if m not in have]
     if missing:
@@ -142,7 +143,7 @@ def test_snapshots(run_dir: str, args: Args) -> list[dict]:
         policy = evaluate.deterministic_policy(snapshot["actor"], activation=snapshot.get("activation", "relu"),
                                                action_output=snapshot.get("action_output", "tanh"))  # fmt: skip
         with torch.no_grad():
-            test = evaluate.test_report(evaluate.run_test_episodes(policy, env_id, seed, args.episodes), expert_mean_return)
+            test = evaluate.test_report(evaluate.run_test_episodes(policy, env_id, seed, args.episodes), expert_mean_return, random_return)
         weight = snapshot.get("exploration_weight")
         rows.append({"checkpoint": multiple, "global_step": snapshot["global_step"], **{key: test[key] for key in COLUMNS[2:-1]},
                      "exploration_weight": float(weight) if weight is not None else math.nan})  # fmt: skip
