@@ -7,6 +7,7 @@ job with a checkpoint continues with `--resume`, so rerunning the same command r
     python benchmarks/sweep.py --preset table2 --seeds 10 --total-episodes 2000            # this machine
     python benchmarks/sweep.py --preset ablation --cluster slurm --slurm-partition cpu      # a SLURM cluster
     python benchmarks/sweep.py --preset table2 --seeds 10 --status                          # how far each job got
+    python benchmarks/sweep.py --preset beyond --seeds 3 --total-timesteps 300000          # weaker and scarcer experts
     python evaluate.py report --runs results/sweep --out results/report
 """
 
@@ -30,6 +31,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENVS = ["Hopper-v5", "HalfCheetah-v5", "Walker2d-v5", "LunarLanderContinuous-v3"]
 FIXED, ADAPTIVE, PPO = "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo_gail.py"
 
+_BEYOND = {"plain": (FIXED, "--exploration-weight 0"), "fixed": (FIXED, ""), "adaptive": (ADAPTIVE, ""),
+           "adaptive_paper": (ADAPTIVE, "--controller paper"),
+           "sac_gail": (FIXED, "--target-noise 0 --exploration-noise 0 --policy-frequency 1 --exploration-weight 0")}
+
 # name -> (script, flags). The paper's tables and figures as named presets.
 CONFIGS = {
     "plain": (FIXED, "--exploration-weight 0"),
@@ -51,7 +56,17 @@ CONFIGS = {
     "val_gap": (ADAPTIVE, "--test-stream validation"),
     "val_gap_wmax02": (ADAPTIVE, "--max-weight 0.2 --test-stream validation"),
     "val_paper_wmax02": (ADAPTIVE, "--controller paper --max-weight 0.2 --test-stream validation"),
+    # weaker and scarcer experts (docs/results.md): the medium sets, experts/<env-id>-medium.npz, and one
+    # shipped trajectory kept every 20th step, as GAIL subsamples
+    **{f"medium_{name}": (script, flags) for name, (script, flags) in _BEYOND.items()},
+    **{f"scarce_{name}": (script, f"{flags} --expert-episodes 1 --expert-subsample 20".strip())
+       for name, (script, flags) in _BEYOND.items() if name != "sac_gail"},
 }
+# the experts set a configuration reads, where it is not the shipped one: experts/<env-id>-<set>.npz
+EXPERT_SETS = {f"medium_{name}": "medium" for name in _BEYOND}
+# the environments a configuration runs on, where it is not every one the sweep is given
+ONLY_ON = {**{f"medium_{name}": ("Hopper-v5", "HalfCheetah-v5") for name in _BEYOND},
+           **{f"scarce_{name}": ("Hopper-v5",) for name in _BEYOND if name != "sac_gail"}}
 PRESETS = {
     # Table II: P_E of the paper's five methods (adaptive_paper is its rule; adaptive, this project's gap rule)
     "table2": ["ppo_gail", "td3_gail", "sac_gail", "fixed", "adaptive_paper", "adaptive"],
@@ -59,13 +74,14 @@ PRESETS = {
     "ablation": ["plain", "fixed", "adaptive_unbounded", "adaptive"],  # Table III, with plain TD3-SAC-GAIL (w = 0) added
     "task_defaults": ["gail_absorbing", "airl_absorbing", "airl_plain"],  # with --first-seed 101, 150k steps
     "controllers": ["val_plain", "val_fixed", "val_gap", "val_gap_wmax02", "val_paper_wmax02"],  # --first-seed 101, 300k
+    "beyond": [name for name in CONFIGS if name.startswith(("medium_", "scarce_"))],  # --seeds 3, 300k: 42 runs
 }
 
 
 @dataclass
 class Args:
-    preset: Optional[Literal["table2", "alpha", "ablation", "task_defaults", "controllers"]] = None
-    """a named set of configurations (table2, alpha, ablation, task_defaults, controllers)"""
+    preset: Optional[Literal["table2", "alpha", "ablation", "task_defaults", "controllers", "beyond"]] = None
+    """a named set of configurations (table2, alpha, ablation, task_defaults, controllers, beyond)"""
     configs: list[str] = field(default_factory=list)
     """configurations by name (see CONFIGS), or custom ones as NAME=SCRIPT FLAGS..."""
     envs: list[str] = field(default_factory=lambda: list(ENVS))
@@ -111,6 +127,7 @@ class Job:
     seed: int
     folder: str
     command: list[str]
+    expert_path: str
 
 
 def resolve_configs(args: Args) -> dict[str, tuple[str, str]]:
@@ -186,8 +203,11 @@ def make_jobs(args: Args) -> list[Job]:
         budget += ["--total-episodes", str(args.total_episodes)]
     jobs = []
     for env_id in args.envs:
-        expert_path = os.path.abspath(os.path.join(args.experts_dir or os.path.join(ROOT, "experts"), f"{env_id}.npz"))
         for name, (script, flags) in resolve_configs(args).items():
+            if env_id not in ONLY_ON.get(name, (env_id,)):
+                continue
+            experts = f"{env_id}-{EXPERT_SETS[name]}" if name in EXPERT_SETS else env_id
+            expert_path = os.path.abspath(os.path.join(args.experts_dir or os.path.join(ROOT, "experts"), f"{experts}.npz"))
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 folder = os.path.abspath(os.path.join(args.results, env_id, name, f"seed_{seed}"))
                 checkpoints = sorted(glob.glob(os.path.join(folder, "runs", "*", "checkpoint.pt")))
@@ -198,7 +218,7 @@ def make_jobs(args: Args) -> list[Job]:
                                  "--eval-episodes", str(args.eval_episodes), *budget, *shlex.split(flags),
                                  *shlex.split(args.extra)]  # fmt: skip
                 command = [sys.executable, os.path.join(ROOT, script), *run_flags, "--torch-threads", str(threads)]
-                jobs.append(Job(env_id, name, seed, folder, command))
+                jobs.append(Job(env_id, name, seed, folder, command, expert_path))
     return jobs
 
 
@@ -226,6 +246,9 @@ def main(args: Args) -> None:
         return
     if not todo:
         return
+    missing = sorted({job.expert_path for job in todo if not os.path.isfile(job.expert_path)})
+    if missing:  # before any job starts, not once per job in its log
+        raise SystemExit(f"error: no experts file {', '.join(missing)}; docs/experts.md says how each set is made")
     started, failed = time.time(), []
     if args.cluster == "none":
         with ThreadPoolExecutor(max_workers=args.workers) as pool:

@@ -624,7 +624,7 @@ class Run:
         """The NaN guard on the update's values at every step (no device sync), and every 100 steps a check and
         the values, `scalars` and SPS into tensorboard."""
         step, losses = self.global_step, self.losses  # a value an update leaves out (the delayed actor's) keeps its last
-        losses.update(new_losses)
+        losses.update({key: value.detach() for key, value in new_losses.items()})  # the value, not its graph
         self.guard.watch(step, **losses)
         if step % 100 == 0:
             self.guard.check()

@@ -54,6 +54,30 @@ def test_sweep_runs_every_job_and_resumes_without_redoing_them(sweep):
     assert [f.stat().st_mtime_ns for f in eval_files(folder)] == mtimes
 
 
+def test_the_beyond_preset_reads_the_medium_sets_and_one_subsampled_trajectory(tmp_path):
+    """42 jobs at 3 seeds: 5 configurations on the medium sets of Hopper and HalfCheetah, 4 on one shipped Hopper episode."""
+    import sweep as sweep_script
+
+    jobs = sweep_script.make_jobs(sweep_script.Args(preset="beyond", seeds=3, results=str(tmp_path)))
+    assert len(jobs) == 42
+    medium = [job for job in jobs if job.config.startswith("medium_")]
+    scarce = [job for job in jobs if job.config.startswith("scarce_")]
+    assert len(medium) == 30 and {job.env_id for job in medium} == {"Hopper-v5", "HalfCheetah-v5"}
+    assert len(scarce) == 12 and {job.env_id for job in scarce} == {"Hopper-v5"}
+    for job in medium:
+        assert os.path.basename(job.expert_path) == f"{job.env_id}-medium.npz"
+        assert "--expert-subsample" not in job.command
+    for job in scarce:
+        assert os.path.basename(job.expert_path) == "Hopper-v5.npz"
+        flags = " ".join(job.command)
+        assert "--expert-episodes 1" in flags and "--expert-subsample 20" in flags
+    paper = next(job for job in scarce if job.config == "scarce_adaptive_paper")
+    assert "--controller paper" in " ".join(paper.command)
+    flags = ("--preset", "beyond", "--seeds", 1, "--experts-dir", tmp_path, "--results", "r")
+    result = run_script(tmp_path, "benchmarks/sweep.py", *flags, check=False)
+    assert result.returncode != 0 and "no experts file" in result.stderr and "Hopper-v5-medium.npz" in result.stderr
+
+
 def test_sweep_status_says_how_far_each_job_got(sweep, tmp_path):
     folder, flags, _ = sweep
     shutil.copytree(folder / "results", tmp_path / "results")
