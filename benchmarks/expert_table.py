@@ -17,7 +17,7 @@ def main() -> None:
     import argparse
 
     argparse.ArgumentParser(description="Print the shipped-experts table of docs/experts.md (markdown), from experts/*.json.").parse_args()
-    print("| environment | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts | expert policy's test: mean ± SD, P_E (the yardstick) |")
+    print("| set | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts | expert policy's test: mean ± SD, P_E (the yardstick) |")
     print("|---|---|---|---|---|---|---|---|")
     for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):
         with open(path) as file:
@@ -33,7 +33,7 @@ def main() -> None:
             with open(test_path) as file:
                 found = json.load(file)
             test = f"{found['mean_return']:.1f} ± {found['reward_sd']:.1f}, P_E {found['expert_surpassing_rate']:.0f} % ({found['episodes']} episodes)"
-        print(f"| {meta['env_id']} | {meta['expert_mean_return']:.1f} ± {meta['expert_return_sd']:.1f} | "
+        print(f"| {os.path.basename(path)[: -len('.json')]} | {meta['expert_mean_return']:.1f} ± {meta['expert_return_sd']:.1f} | "
               f"{len(meta['selected_returns'])} | {len(per_seed)} ({', '.join(str(s) for s in meta['seeds'])}) | "
               f"{', '.join(f'{s:,}' for s in steps)} | {min(hours):.2f}–{max(hours):.2f} h | "
               f"seed {meta['best_seed']}: {best_mean:.1f} mean of {len(best)} | {test} |")  # fmt: skip

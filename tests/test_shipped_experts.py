@@ -45,8 +45,17 @@ def test_shipped_dataset_matches_its_json_and_env(json_path):
         assert rollouts[chosen["seed"]][chosen["episode"]] == pytest.approx(chosen["return"])
     assert len(meta["seeds"]) == len(meta["per_seed"])
     # the shipped actor fits the env and acts within its bounds
-    checkpoint = torch.load(os.path.join(os.path.dirname(json_path), meta["env_id"], "model.pt"), weights_only=True)
+    checkpoint = torch.load(os.path.join(json_path[: -len(".json")], "model.pt"), weights_only=True)
     assert checkpoint["args"]["env_id"] == meta["env_id"] and checkpoint["args"]["seed"] == meta["best_seed"]
     action = deterministic_policy(checkpoint["actor"])(data["observations"][:5])
     assert action.shape == (5, act_dim)
     assert within_bounds(action, env.action_space)
+
+
+@pytest.mark.parametrize("json_path", [p for p in SHIPPED if p.endswith("-medium.json")])
+def test_a_medium_set_returns_40_to_60_percent_of_its_envs_shipped_set(json_path):
+    """The medium sets of docs/experts.md: beatable experts, their D4RL score against the full set's within 0.4-0.6."""
+    medium = json.loads(open(json_path).read())
+    full = json.loads(open(os.path.join(ROOT, "experts", f"{medium['env_id']}.json")).read())
+    score = (medium["expert_mean_return"] - full["random_return"]) / (full["expert_mean_return"] - full["random_return"])
+    assert 0.4 <= score <= 0.6, f"{os.path.basename(json_path)}: {100 * score:.0f} % of the shipped set's"
