@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Literal, Optional
 
 import gymnasium as gym
-import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -25,7 +24,7 @@ import tyro
 from common import experiment
 from common.envs import make_checked_env
 from common.experiment import NonFiniteError  # noqa: F401 (for callers)
-from common.files import InputError
+from common.replay import ReplayMemory
 
 SCRIPT = os.path.basename(__file__)
 CHECKPOINT_FORMAT = 4
@@ -147,46 +146,10 @@ def soft_update(target_params, params, tau: float) -> None:
     torch._foreach_lerp_(target_params, params, tau)
 
 
-class ReplayBuffer:
-    """(s, a, s', r, terminated) in preallocated numpy arrays; sampled through torch views of them."""
+class ReplayBuffer(ReplayMemory):
+    """(s, a, s', r, terminated), sampled uniformly (common/replay.py)."""
 
     KEYS = ("obs", "actions", "next_obs", "rewards", "terminations")
-
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device):
-        self.capacity, self.size, self.pos, self.device = capacity, 0, 0, device
-        widths = {"obs": obs_dim, "actions": act_dim, "next_obs": obs_dim}
-        try:
-            for key in self.KEYS:
-                setattr(self, key, np.zeros((capacity, widths[key]) if key in widths else capacity, dtype=np.float32))
-        except MemoryError:
-            raise InputError(f"--buffer-size {capacity}: the replay buffer does not fit in memory") from None
-        self.views = {key: torch.from_numpy(getattr(self, key)) for key in self.KEYS}
-
-    def add(self, obs, action, next_obs, reward, terminated):
-        i = self.pos
-        self.obs[i], self.actions[i], self.next_obs[i], self.terminations[i] = obs, action, next_obs, terminated
-        self.rewards[i] = reward
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, batch_size: int, keys: tuple[str, ...] = KEYS):
-        idx = torch.randint(self.size, (batch_size,))
-        if self.device.type == "cuda":  # through pinned memory, so that the copy does not block the CPU
-            return [self.views[key][idx].pin_memory().to(self.device, non_blocking=True) for key in keys]
-        return [self.views[key][idx].to(self.device) for key in keys]
-
-    def state_dict(self):
-        n = self.size  # the filled part only; pos tells where writing continues
-        return {"size": n, "pos": self.pos,
-                **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
-
-    def load_state_dict(self, state):
-        if state["size"] > self.capacity:
-            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, "
-                             f"more than --buffer-size {self.capacity}")
-        self.size, self.pos = state["size"], state["pos"] % self.capacity
-        for key in self.KEYS:
-            getattr(self, key)[: self.size] = state[key].numpy()
 
 
 # The update (§3)

@@ -28,7 +28,7 @@ from common import experiment
 from common.envs import make_checked_env
 from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for, load_random_return
 from common.experiment import NonFiniteError  # noqa: F401 (for callers)
-from common.files import InputError
+from common.replay import ReplayMemory
 
 SCRIPT = os.path.basename(__file__)
 CHECKPOINT_FORMAT = 4
@@ -209,46 +209,11 @@ class Discriminator(nn.Module):
         return obs, action
 
 
-class ReplayBuffer:
-    """(s, a, s', terminated) in preallocated numpy arrays; sampled through torch views of them.
-    No rewards: R^I is computed from the current discriminator each time a batch is sampled."""
+class ReplayBuffer(ReplayMemory):
+    """(s, a, s', terminated), sampled uniformly (common/replay.py). No rewards: R^I is computed from the
+    current discriminator each time a batch is sampled."""
 
     KEYS = ("obs", "actions", "next_obs", "terminations")
-
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int, device):
-        self.capacity, self.size, self.pos, self.device = capacity, 0, 0, device
-        widths = {"obs": obs_dim, "actions": act_dim, "next_obs": obs_dim}
-        try:
-            for key in self.KEYS:
-                setattr(self, key, np.zeros((capacity, widths[key]) if key in widths else capacity, dtype=np.float32))
-        except MemoryError:
-            raise InputError(f"--buffer-size {capacity}: the replay buffer does not fit in memory") from None
-        self.views = {key: torch.from_numpy(getattr(self, key)) for key in self.KEYS}
-
-    def add(self, obs, action, next_obs, terminated):
-        i = self.pos
-        self.obs[i], self.actions[i], self.next_obs[i], self.terminations[i] = obs, action, next_obs, terminated
-        self.pos = (i + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, batch_size: int, keys: tuple[str, ...] = KEYS):
-        idx = torch.randint(self.size, (batch_size,))
-        if self.device.type == "cuda":  # through pinned memory, so that the copy does not block the CPU
-            return [self.views[key][idx].pin_memory().to(self.device, non_blocking=True) for key in keys]
-        return [self.views[key][idx].to(self.device) for key in keys]
-
-    def state_dict(self):
-        n = self.size  # the filled part only; pos tells where writing continues
-        return {"size": n, "pos": self.pos,
-                **{key: torch.from_numpy(getattr(self, key)[:n].copy()) for key in self.KEYS}}
-
-    def load_state_dict(self, state):
-        if state["size"] > self.capacity:
-            raise InputError(f"checkpoint: its replay buffer holds {state['size']} transitions, "
-                             f"more than --buffer-size {self.capacity}")
-        self.size, self.pos = state["size"], state["pos"] % self.capacity
-        for key in self.KEYS:
-            getattr(self, key)[: self.size] = state[key].numpy()
 
 
 # Rewards (§3, steps 3-5)

@@ -10,7 +10,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FACTORIES = {"zeros", "ones", "full", "empty", "rand", "randn", "randint", "arange", "tensor", "as_tensor", "linspace", "eye"}
 # (function or class, factory): made on the CPU on purpose
 CPU_ON_PURPOSE = {
-    ("ReplayBuffer.sample", "randint"),  # indexes the CPU numpy views; the batch moves to the device after
+    ("ReplayMemory.sample", "randint"),  # indexes the CPU numpy views; the batch moves to the device after
     ("score_windows", "arange"),  # the same, for the controller's windows
     ("learning_progress", "as_tensor"),  # the controller's pure functions: as_tensor keeps its input's device
     ("imitation_gap", "as_tensor"),
@@ -41,7 +41,8 @@ def factory_calls(path):
     return found
 
 
-@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo_gail.py", "common/experiment.py"])
+@pytest.mark.parametrize("script", ["td3_sac.py", "td3_sac_gail_fixed.py", "td3_sac_gail_adaptive.py", "ppo_gail.py", "common/experiment.py",
+                                    "common/replay.py"])
 def test_every_tensor_is_made_on_the_runs_device(script):
     calls = factory_calls(os.path.join(ROOT, script))
     assert calls, "the scan found no factory call at all"

@@ -14,6 +14,7 @@ from conftest import ROOT, assert_input_error, csv_rows, only_run, run_checks_on
 
 import td3_sac_gail_fixed as fixed
 from common import experiment
+from common.files import InputError
 
 GAIL_RUN = ("--env-id", "Hopper-v5", "--total-timesteps", 900, "--learning-starts", 100, "--batch-size", 64,
             "--eval-episodes", 0, "--torch-threads", 1, "--seed", 3)  # fmt: skip
@@ -110,7 +111,7 @@ def test_the_first_ctrl_c_stops_mid_episode_and_the_run_resumes_exactly(tiny_exp
              "--eval-episodes", 0, "--eval-every", 0, "--torch-threads", 1)
     run_script(folder, "td3_sac_gail_fixed.py", *flags, "--exp-name", "cheetah_straight")
     script = os.path.join(ROOT, "td3_sac_gail_fixed.py")
-    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cheetah_cut"], folder, training_for(1.0))
+    code, _, stderr = interrupt_when([script, *map(str, flags), "--exp-name", "cheetah_cut"], folder, training_for(0.3))
     cut = only_run(folder, "cheetah_cut")
     checkpoint = torch.load(cut / "checkpoint.pt", weights_only=False)
     assert code == 130 and "press Ctrl-C again to stop at once" in stderr and f"python {script} --resume" in stderr
@@ -317,7 +318,7 @@ def test_full_disk_keeps_the_previous_checkpoint(in_experts_folder, monkeypatch)
         return real_save(obj, path, *args, **kwargs)
 
     monkeypatch.setattr(torch, "save", fill_disk_on_third_save)
-    with pytest.raises(fixed.InputError, match=r"checkpoint.pt: cannot write the checkpoint \(No space left on device\); the previous one is intact"):
+    with pytest.raises(InputError, match=r"checkpoint.pt: cannot write the checkpoint \(No space left on device\); the previous one is intact"):
         fixed.main(in_process_args(exp_name="disk"))
     (run_dir,) = [d for d in os.listdir("runs") if "__disk__" in d]
     assert not os.path.exists(os.path.join("runs", run_dir, "checkpoint.pt.tmp"))
@@ -343,7 +344,7 @@ def test_the_soft_update_leaves_the_targets_without_autograd_history(script):
 
 def test_a_write_that_fails_any_way_leaves_the_previous_file_and_no_tmp(tmp_path):
     """torch.save reports a full disk as a RuntimeError, not an OSError; a stop mid-write is re-raised."""
-    from common.files import InputError, atomic_write
+    from common.files import atomic_write
 
     path = tmp_path / "checkpoint.pt"
     path.write_bytes(b"previous")
@@ -391,7 +392,6 @@ def test_a_stop_while_a_resume_trims_its_logs_leaves_the_run_resumable(tmp_path)
 def test_a_second_process_writing_the_same_run_folder_is_refused(tmp_path):
     """A rerun while the first process still runs (a sweep's orphaned worker) must not share its logs."""
     from common.experiment import lock_run_dir
-    from common.files import InputError
 
     holder = subprocess.Popen([sys.executable, "-c", f"import sys, time; sys.path.insert(0, {str(ROOT)!r}); from common.experiment import lock_run_dir; "
                                f"lock_run_dir({str(tmp_path)!r}); print('locked', flush=True); time.sleep(60)"],
