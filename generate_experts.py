@@ -18,8 +18,8 @@ import shlex
 import signal
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
-from typing import Optional
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Annotated, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -37,60 +37,25 @@ from common.files import InputError, fail, read_json_object, save_npz, save_torc
 CHECKPOINT_FORMAT = td3_sac.CHECKPOINT_FORMAT
 
 
+def expert_learner() -> td3_sac.Args:
+    """td3_sac.py's settings for the expert seeds: SAC's alpha tuning [choice], no periodic tests (the rollouts
+    are the seeds' test)."""
+    return td3_sac.Args(exp_name="experts", env_id="LunarLanderContinuous-v3", alpha=0.2, autotune=True,
+                        eval_episodes=0, eval_every=0)
+
+
 @dataclass
 class Args:
-    exp_name: str = "experts"
-    """the name of this experiment"""
-    env_id: str = "LunarLanderContinuous-v3"
-    """the id of the environment"""
-    seed: int = 1
-    """the first seed; seed i of the run is seed + i"""
+    learner: Annotated[td3_sac.Args, tyro.conf.OmitArgPrefixes] = field(default_factory=expert_learner)
+    """td3_sac.py's flags, for every seed: --seed is the first (seed i is seed + i), --exp-name names runs/<exp-name>/"""
     num_seeds: int = 10
     """number of independently seeded agents (the paper trains 10)"""
     workers: int = 1
     """seeds trained in parallel, as separate processes"""
-    torch_threads: int = 0
-    """torch threads per process (0: torch's own; 1 is best with several workers)"""
-    cuda: bool = True
-    """use a GPU when one is present"""
-    total_timesteps: int = 1_000_000
-    """environment steps per seed"""
-    buffer_size: int = 1_000_000
-    """the replay memory buffer size"""
-    gamma: float = 0.99
-    """the discount factor gamma"""
-    tau: float = 0.005
-    """target smoothing coefficient"""
-    batch_size: int = 256
-    """the batch size B of sample from the replay memory"""
-    learning_starts: int = 5000
-    """steps of uniform random actions before learning starts"""
-    policy_lr: float = 3e-4
-    """the learning rate of the actor"""
-    q_lr: float = 1e-3
-    """the learning rate of the twin critics"""
-    policy_frequency: int = 2
-    """the actor (and the targets) update once every this many critic updates (TD3's delay)"""
-    exploration_noise: float = 0.1
-    """sigma_explore: std of the Gaussian noise added to sampled actions, times the action scale"""
-    target_noise: float = 0.2
-    """sigma_target: std of the target policy smoothing noise"""
-    noise_clip: float = 0.5
-    """c: the clip of the target policy smoothing noise"""
-    alpha: float = 0.2
-    """the entropy coefficient (the initial value when autotuned)"""
-    autotune: bool = True
-    """auto-tune alpha to a target entropy of -|A|, as in SAC [choice]"""
-    hidden_dim: int = 256
-    """width of the two hidden layers of the actor and the critics"""
-    reseed_every: int = 10
-    """reset the environment with a new seed every this many episodes (paper section III-A)"""
     rollout_episodes: int = 10
     """deterministic rollout episodes per trained seed"""
     num_expert_episodes: int = 10
     """k: the top-k rollout episodes across all seeds make the dataset [choice]"""
-    checkpoint_every: int = 50_000
-    """save a resumable checkpoint every this many steps (at the next episode end)"""
     target_return: Optional[float] = None
     """stop a seed's training at the first check whose deterministic rollouts average at least this (a medium expert)"""
     check_every: int = 10_000
@@ -105,28 +70,32 @@ class Args:
     """also write the dataset as this local Minari dataset (e.g. hopper/td3-sac-expert-v0), with the json's provenance"""
 
 
+def settings(args: Args) -> dict:
+    """The command's settings as one flat record, as the json and each seed's model.pt store them."""
+    return {**asdict(args.learner), **{f.name: getattr(args, f.name) for f in fields(args) if f.name != "learner"}}
+
+
 # ---------------------------------------------------------------------------------------------------
 # Training one seed: td3_sac.py on the environment reward, in runs/<exp-name>/<env-id>/seed_<seed>/.
 # ---------------------------------------------------------------------------------------------------
 
 
-def train_seed(args: Args, seed: int, run_dir: str):
-    """td3_sac.main for one seed, continuing its checkpoint if there is one. Returns the trained actor and
-    the training wall time in seconds, summed over resumed segments."""
+def train_seed(args: Args, seed: int, run_dir: str, budget: int):
+    """td3_sac.main for one seed up to `budget` steps, continuing its checkpoint if there is one. Returns the
+    trained actor and the training wall time in seconds, summed over resumed segments."""
     checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
-    settings = {f.name: getattr(args, f.name) for f in fields(td3_sac.Args) if hasattr(args, f.name)}
-    rl_args = td3_sac.Args(**{**settings, "seed": seed, "run_dir": run_dir, "eval_episodes": 0, "eval_every": 0})
+    rl_args = replace(args.learner, seed=seed, run_dir=run_dir, total_timesteps=budget)
     if os.path.exists(checkpoint_path):
         try:
             stored = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
             stored_args, stored_step = stored["args"], stored["global_step"]
         except Exception as error:
             raise InputError(f"{checkpoint_path}: cannot read checkpoint ({type(error).__name__}); delete it to start this seed again") from None
-        if stored.get("format") != CHECKPOINT_FORMAT or stored.get("script") != td3_sac.SCRIPT or stored_args.get("env_id") != args.env_id:
-            raise InputError(f"{checkpoint_path}: not a td3_sac.py checkpoint for {args.env_id} (format {CHECKPOINT_FORMAT}); delete it to start this seed again")
+        if stored.get("format") != CHECKPOINT_FORMAT or stored.get("script") != td3_sac.SCRIPT or stored_args.get("env_id") != args.learner.env_id:
+            raise InputError(f"{checkpoint_path}: not a td3_sac.py checkpoint for {args.learner.env_id} (format {CHECKPOINT_FORMAT}); delete it to start this seed again")
         check_same_settings(args, stored_args, checkpoint_path)
-        if stored_step > args.total_timesteps:
-            raise InputError(f"{checkpoint_path}: trained for {stored_step} steps, more than --total-timesteps {args.total_timesteps}")
+        if stored_step > budget:
+            raise InputError(f"{checkpoint_path}: trained for {stored_step} steps, more than --total-timesteps {budget}")
         rl_args.resume = run_dir
     os.makedirs(run_dir, exist_ok=True)
     try:
@@ -193,21 +162,27 @@ def select_top_episodes(rollouts: dict[int, dict[str, np.ndarray]], k: int):
     return dataset, sources
 
 
-# the settings that shape a trained seed; the others (workers, threads, budget, rollouts, k, paths) may change
-RUN_ONLY_KEYS = ("exp_name", "seed", "num_seeds", "workers", "torch_threads", "cuda", "total_timesteps", "rollout_episodes",
-                 "num_expert_episodes", "checkpoint_every", "output_dir", "overwrite", "target_return", "check_every", "name")  # fmt: skip
+# the settings that shape neither a trained seed nor the set: how a run is logged, tested and stored
+LOGGING_KEYS = ("run_dir", "resume", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes",
+                "test_stream", "track", "wandb_project_name", "wandb_entity", "capture_video")
+# these may change between the runs that make one set (workers, threads, budget, rollouts, k, paths); the
+# other settings shape a trained seed
+RUN_ONLY_KEYS = LOGGING_KEYS + ("exp_name", "seed", "num_seeds", "workers", "torch_threads", "cuda", "total_timesteps",
+                                "rollout_episodes", "num_expert_episodes", "checkpoint_every", "output_dir",
+                                "overwrite", "target_return", "check_every", "name")
 
 
 def check_same_settings(args: Args, stored: dict, path: str) -> None:
     """Refuse to reuse a seed trained with other learning settings: the json would misstate its provenance."""
-    changed = [key for key, value in asdict(args).items() if key not in RUN_ONLY_KEYS and key in stored and stored[key] != value]
+    changed = [key for key, value in settings(args).items()
+               if key not in RUN_ONLY_KEYS and key in stored and stored[key] != value]
     if changed:
-        settings = ", ".join(f"--{key.replace('_', '-')} {stored[key]}" for key in changed)
-        raise InputError(f"{path}: this seed was trained with {settings}; rerun with that, or give another --exp-name")
+        flags = ", ".join(f"--{key.replace('_', '-')} {stored[key]}" for key in changed)
+        raise InputError(f"{path}: this seed was trained with {flags}; rerun with that, or give another --exp-name")
 
 
 def seed_dir(args: Args, seed: int) -> str:
-    return os.path.join("runs", args.exp_name, args.env_id, f"seed_{seed}")
+    return os.path.join("runs", args.learner.exp_name, args.learner.env_id, f"seed_{seed}")
 
 
 def seed_is_done(args: Args, done: dict) -> bool:
@@ -215,7 +190,7 @@ def seed_is_done(args: Args, done: dict) -> bool:
     if len(done["episode_returns"]) != args.rollout_episodes:
         return False
     reached = args.target_return is not None and float(done["episode_returns"].mean()) >= args.target_return
-    return int(done["total_timesteps"]) == args.total_timesteps or reached
+    return int(done["total_timesteps"]) == args.learner.total_timesteps or reached
 
 
 def run_seeds(args: Args, seeds: list[int]) -> None:
@@ -227,24 +202,25 @@ def run_seeds(args: Args, seeds: list[int]) -> None:
         if os.path.exists(rollouts_path) and seed_is_done(args, load_rollouts(rollouts_path)):
             model_path = os.path.join(run_dir, "model.pt")
             check_same_settings(args, load_model(model_path)["args"], model_path)
-            print(f"[{args.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
+            print(f"[{args.learner.env_id} seed {seed}] already trained and rolled out: skipped", flush=True)
             continue
-        budget = args.total_timesteps
+        budget = args.learner.total_timesteps
         if args.target_return is not None:  # the first check at or past where a stopped seed's checkpoint is
             checkpoint_path = os.path.join(run_dir, "checkpoint.pt")
             stored = torch.load(checkpoint_path, map_location="cpu", weights_only=False)["global_step"] if os.path.exists(checkpoint_path) else 0
-            budget = min(max(1, math.ceil(stored / args.check_every)) * args.check_every, args.total_timesteps)
+            budget = min(max(1, math.ceil(stored / args.check_every)) * args.check_every, args.learner.total_timesteps)
         while True:
-            actor, train_time = train_seed(replace(args, total_timesteps=budget), seed, run_dir)
+            actor, train_time = train_seed(args, seed, run_dir, budget)
             start = time.time() - train_time
-            data = rollout(actor, args.env_id, seed, args.rollout_episodes)
+            data = rollout(actor, args.learner.env_id, seed, args.rollout_episodes)
             returns = data["episode_returns"]
-            print(f"[{args.env_id} seed {seed}] deterministic rollouts at {budget} steps: {returns.mean():.1f} +- {returns.std():.1f}",
+            print(f"[{args.learner.env_id} seed {seed}] deterministic rollouts at {budget} steps: {returns.mean():.1f} +- {returns.std():.1f}",
                   flush=True)  # fmt: skip
-            if args.target_return is None or returns.mean() >= args.target_return or budget >= args.total_timesteps:
+            if args.target_return is None or returns.mean() >= args.target_return or budget >= args.learner.total_timesteps:
                 break
-            budget = min(budget + args.check_every, args.total_timesteps)
-        save_torch({"actor": actor.state_dict(), "args": {**asdict(args), "seed": seed}}, os.path.join(run_dir, "model.pt"), "the model")
+            budget = min(budget + args.check_every, args.learner.total_timesteps)
+        save_torch({"actor": actor.state_dict(), "args": {**settings(args), "seed": seed}}, os.path.join(run_dir, "model.pt"),
+                   "the model")
         save_npz(rollouts_path, {**data, "total_timesteps": budget, "wall_time_s": time.time() - start})
 
 
@@ -280,9 +256,12 @@ def worker_main(args: Args, seeds: list[int]) -> None:
 
 
 def check_args(args: Args) -> None:
-    """One-line errors for invalid settings: the ranges td3_sac.py checks, and the driver's own."""
-    experiment.check(experiment.flag_checks(args) + [
-        (args.alpha > 0 or not args.autotune, "--alpha must be > 0 with --autotune"),
+    """One-line errors for invalid settings: td3_sac.py's checks of the learner's flags, and the driver's own."""
+    learner = args.learner
+    experiment.check(experiment.flag_checks(learner) + td3_sac.check_args(learner) + [
+        (learner.run_dir is None and learner.resume is None,
+         "--run-dir and --resume are each seed's own (runs/<exp-name>/<env-id>/seed_<seed>/); rerun the command to resume"),
+        (learner.total_episodes == 0, "--total-episodes: the seeds' budget is --total-timesteps"),
         (args.num_seeds >= 1 and args.workers >= 1, "--num-seeds and --workers must be >= 1"),
         (args.rollout_episodes >= 1 and args.check_every >= 1, "--rollout-episodes and --check-every must be >= 1"),
         (1 <= args.num_expert_episodes <= args.num_seeds * args.rollout_episodes,
@@ -291,7 +270,8 @@ def check_args(args: Args) -> None:
     ])
 
 
-RUN_ONLY_FIELDS = ("workers", "torch_threads", "cuda", "checkpoint_every", "overwrite", "minari_dataset_id")  # how it runs, not what it makes
+# how it runs, not what it makes
+RUN_ONLY_FIELDS = LOGGING_KEYS + ("workers", "torch_threads", "cuda", "checkpoint_every", "overwrite", "minari_dataset_id")
 
 
 def already_made(args: Args, npz_path: str, json_path: str) -> bool:
@@ -300,16 +280,16 @@ def already_made(args: Args, npz_path: str, json_path: str) -> bool:
     missing Minari copy, if one is asked for, is then made from the files."""
     meta = read_json_object(json_path)
     recorded = meta.get("args") if isinstance(meta.get("args"), dict) else {}
-    wanted = {key: value for key, value in asdict(args).items() if key not in RUN_ONLY_FIELDS}
+    wanted = {key: value for key, value in settings(args).items() if key not in RUN_ONLY_FIELDS}
     if not os.path.exists(npz_path) or {key: recorded.get(key) for key in wanted} != wanted:
         return False
-    dataset = load_experts(npz_path, env_id=args.env_id)  # refuses a broken file with its reason
+    dataset = load_experts(npz_path, env_id=args.learner.env_id)  # refuses a broken file with its reason
     print(f"{npz_path}: already made by this command (R_e = {meta.get('expert_mean_return')}); pass --overwrite to make it again")
     if args.minari_dataset_id and args.minari_dataset_id not in import_minari(f"--minari-dataset-id {args.minari_dataset_id}").list_local_datasets():
         with np.load(npz_path) as npz:
             if "rewards" in npz.files:
                 dataset["rewards"] = npz["rewards"]
-        folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta))
+        folder = save_minari(args.minari_dataset_id, args.learner.env_id, dataset, json.dumps(meta))
         print(f"Minari dataset {args.minari_dataset_id}: {folder}")
     return True
 
@@ -321,8 +301,8 @@ def clearly_above_random(expert_mean_return: float, random_return: float) -> boo
 
 def main(args: Args) -> None:
     check_args(args)
-    make_checked_env(args.env_id).close()
-    name = args.name or args.env_id
+    make_checked_env(args.learner.env_id).close()
+    name = args.name or args.learner.env_id
     npz_path = os.path.join(args.output_dir, f"{name}.npz")
     json_path = os.path.join(args.output_dir, f"{name}.json")
     if not args.overwrite and already_made(args, npz_path, json_path):
@@ -335,7 +315,7 @@ def main(args: Args) -> None:
         if args.minari_dataset_id in minari.list_local_datasets() and not args.overwrite:
             raise InputError(f"--minari-dataset-id {args.minari_dataset_id}: that dataset exists in {minari_root()}; pass --overwrite to replace it")
 
-    seeds = [args.seed + i for i in range(args.num_seeds)]
+    seeds = [args.learner.seed + i for i in range(args.num_seeds)]
     started = time.time()
     if args.workers == 1:
         run_seeds(args, seeds)
@@ -375,10 +355,10 @@ def main(args: Args) -> None:
     import mujoco
 
     meta = {
-        "env_id": args.env_id,
+        "env_id": args.learner.env_id,
         "versions": {"gymnasium": gym.__version__, "mujoco": mujoco.__version__, "torch": torch.__version__},
         "seeds": seeds,
-        "total_timesteps_per_seed": args.total_timesteps,
+        "total_timesteps_per_seed": args.learner.total_timesteps,
         "target_return": args.target_return,
         "total_timesteps": int(sum(s["total_timesteps"] for s in per_seed)),
         "per_seed": per_seed,
@@ -392,15 +372,15 @@ def main(args: Args) -> None:
         "num_transitions": int(dataset["observations"].shape[0]),
         "command": shlex.join([sys.executable.split("/")[-1], *sys.argv]),
         "wall_time_s": time.time() - started,
-        "args": asdict(args),
+        "args": settings(args),
     }  # fmt: skip
-    meta["random_return"] = evaluate.random_policy_return(args.env_id, args.seed)  # R_random, D4RL's floor
+    meta["random_return"] = evaluate.random_policy_return(args.learner.env_id, args.learner.seed)  # R_random, D4RL's floor
     if not clearly_above_random(meta["expert_mean_return"], meta["random_return"]):
         print(f"warning: R_e = {meta['expert_mean_return']:.1f} is not clearly above a uniform random policy's "
               f"{meta['random_return']:.1f}: these experts show little to imitate; train longer", file=sys.stderr)  # fmt: skip
-    save_experts(args.output_dir, args.env_id, dataset, meta, name)
+    save_experts(args.output_dir, args.learner.env_id, dataset, meta, name)
     if args.minari_dataset_id:
-        folder = save_minari(args.minari_dataset_id, args.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)
+        folder = save_minari(args.minari_dataset_id, args.learner.env_id, dataset, json.dumps(meta), overwrite=args.overwrite)
         print(f"Minari dataset {args.minari_dataset_id}: {folder}")
     print(f"{npz_path}: {len(selected_returns)} episodes, {dataset['observations'].shape[0]} transitions, "
           f"R_e = {selected_returns.mean():.1f} +- {selected_returns.std():.1f} (best seed {best_seed})")  # fmt: skip
