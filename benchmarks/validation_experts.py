@@ -26,6 +26,7 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import evaluate  # noqa: E402
 import generate_experts  # noqa: E402
 from common import experiment  # noqa: E402
 from common.envs import make_checked_env  # noqa: E402
@@ -175,7 +176,8 @@ def main(args: Args) -> None:
     mean = float(data["episode_returns"].mean())
     meta = {"env_id": args.env_id, "expert_mean_return": mean, "learner": "TD3 (deterministic tanh actor, 256-256, no entropy)",
             "settings": asdict(args), "train_time_s": train_time, "rollout_returns": data["episode_returns"].tolist(),
-            "episode_lengths": data["episode_lengths"].tolist(), "use": "validation only: chooses defaults, never reported"}
+            "episode_lengths": data["episode_lengths"].tolist(), "use": "validation only: chooses defaults, never reported",
+            "random_return": evaluate.random_policy_return(args.env_id, args.seed)}  # R_random, D4RL's floor
     os.makedirs(args.output_dir, exist_ok=True)
     paths = save_experts(args.output_dir, args.env_id, data, meta)
     print(f"{args.env_id}: R_e = {mean:.1f} over {args.rollout_episodes} episodes -> {paths[0]}", flush=True)

@@ -203,3 +203,17 @@ def test_clearly_above_random_needs_a_margin_of_a_tenth():
     assert generate_experts.clearly_above_random(-150.0, -180.0) and not generate_experts.clearly_above_random(-170.0, -180.0)
     assert generate_experts.clearly_above_random(2.0, 0.0) and not generate_experts.clearly_above_random(0.05, 0.0)
     assert not generate_experts.clearly_above_random(-200.0, -180.0)  # worse than random
+
+
+def test_the_validation_learner_writes_a_set_the_imitators_read_with_its_random_floor(tmp_path):
+    """benchmarks/validation_experts.py: a deterministic-actor TD3 whose set is in the experts contract, its json
+    with R_random (the normalised return's floor), the episodes its rollouts ran."""
+    import evaluate
+
+    run_script(tmp_path, "benchmarks/validation_experts.py", "--env-id", "LunarLanderContinuous-v3", "--total-timesteps", 300,
+               "--learning-starts", 100, "--batch-size", 32, "--rollout-episodes", 2, "--run-dir", tmp_path / "runs")
+    meta = json.loads((tmp_path / "experts" / "validation" / "LunarLanderContinuous-v3.json").read_text())
+    data = load_experts(str(tmp_path / "experts" / "validation" / "LunarLanderContinuous-v3.npz"), 8, 2)
+    assert meta["random_return"] == pytest.approx(evaluate.random_policy_return("LunarLanderContinuous-v3", 201))
+    assert meta["rollout_returns"] == pytest.approx(data["episode_returns"].tolist()) and len(data["episode_returns"]) == 2
+    assert meta["expert_mean_return"] == pytest.approx(data["episode_returns"].mean())
