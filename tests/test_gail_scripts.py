@@ -192,9 +192,10 @@ def test_a_replay_buffer_too_large_for_memory_is_one_line(tmp_path, tiny_experts
 
 
 def test_the_rl_rung_runs_on_its_own(tmp_path):
-    """td3_sac.py, the ladder's first rung, as a user runs it: the env reward, a test on it, a resume."""
+    """td3_sac.py, the ladder's first rung, as a user runs it: the env reward, a test on it, a resume; alpha
+    tuned as SAC tunes it (--autotune, as generate_experts.py trains the experts)."""
     flags = ("--env-id", "LunarLanderContinuous-v3", "--total-timesteps", 400, "--learning-starts", 100, "--batch-size", 32,
-             "--eval-episodes", 2, "--eval-every", 200, "--eval-every-episodes", 1, "--torch-threads", 1)  # fmt: skip
+             "--eval-episodes", 2, "--eval-every", 200, "--eval-every-episodes", 1, "--torch-threads", 1, "--autotune")
     run_script(tmp_path, "td3_sac.py", *flags)
     (run_dir,) = (tmp_path / "runs").iterdir()
     report = json.loads((run_dir / "eval.json").read_text())

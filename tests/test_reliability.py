@@ -298,7 +298,7 @@ def test_nan_guard_names_the_quantity_and_keeps_the_last_good_checkpoint(in_expe
         return rewards * float("nan") if len(calls) >= 400 else rewards
 
     monkeypatch.setattr(fixed, "imitation_reward", poisoned)
-    with pytest.raises(fixed.NonFiniteError, match=r"R\^A is not finite at step 500; the last good checkpoint is"):
+    with pytest.raises(fixed.NonFiniteError, match=r"rewards/imitation is not finite at step 500; the last good checkpoint is"):
         fixed.main(in_process_args(exp_name="nan"))
     (run_dir,) = [d for d in os.listdir("runs") if "__nan__" in d]
     checkpoint = torch.load(os.path.join("runs", run_dir, "checkpoint.pt"), weights_only=False)

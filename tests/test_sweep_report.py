@@ -115,12 +115,14 @@ def test_sweep_through_the_submitit_local_executor(tiny_experts, tmp_path):
     assert len(eval_files(tmp_path)) == 1
 
 
-def test_sweep_reports_a_failed_job(tiny_experts, tmp_path):
+def test_sweep_reports_a_failed_job(tmp_path):
+    """The experts file exists, so the sweep starts the job, and the job fails on reading it."""
+    (tmp_path / "Hopper-v5.npz").write_bytes(b"not an npz")
     result = run_script(tmp_path, "benchmarks/sweep.py", "--configs", "fixed", "--seeds", 1, "--experts-dir", tmp_path,
-                        "--results", "results", *TINY, check=False)  # fmt: skip
+                        "--results", "results", *TINY, check=False)
     assert result.returncode == 1 and "FAILED" in result.stdout
     log = (tmp_path / "results" / "Hopper-v5" / "fixed" / "seed_1" / "log.txt").read_text()
-    assert "experts file not found" in log
+    assert "Hopper-v5.npz: cannot read experts file" in log
 
 
 def test_report_recomputes_every_table_and_draws_every_plot(sweep):
