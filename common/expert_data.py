@@ -159,7 +159,8 @@ def _read_npz(path: str, wanted: tuple[str, ...]) -> tuple[dict[str, np.ndarray]
         with np.load(path, allow_pickle=False) as npz:
             return {key: np.asarray(npz[key]) for key in wanted if key in npz.files}, sorted(npz.files)
     except Exception as error:  # zip, pickle or header errors: the file is not a readable npz
-        raise InputError(f"{path}: cannot read experts file{_format_hint(path)} ({type(error).__name__}: {error})") from None
+        hint = _format_hint(path)  # what the file is, where its first bytes say; else numpy's own reason
+        raise InputError(f"{path}: cannot read experts file{hint or f' ({type(error).__name__}: {error})'}") from None
 
 
 HDF5_MAGIC = b"\x89HDF"
@@ -181,6 +182,8 @@ def _format_hint(path: str) -> str:
     for magic, name in formats.items():
         if head.startswith(magic):
             return f": it is {name}"
+    if head and not head.startswith(b"PK"):  # an .npz is a zip archive
+        return ": it is neither an .npz (a zip of named arrays) nor an HDF5 file"
     return ""
 
 

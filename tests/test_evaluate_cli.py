@@ -145,15 +145,21 @@ def test_an_npz_whose_json_states_another_mean_is_refused(tmp_path):
         load_experts(path, 8, 2)
 
 
-@pytest.mark.parametrize("kind", ["npy", "pickle", "hdf5"])
+OTHER_FORMATS = {"pickle": (b"\x80\x04\x95...", "a pickle"), "hdf5": (b"\x89HDF\r\n\x1a\n...", "HDF5"),
+                 "text": (b"not an npz", r"it is neither an \.npz \(a zip of named arrays\) nor an HDF5 file$"),
+                 "broken zip": (b"PK\x03\x04 cut short", r"cannot read experts file \(BadZipFile: ")}
+
+
+@pytest.mark.parametrize("kind", ["npy", *OTHER_FORMATS])
 def test_an_experts_file_of_another_format_is_named(tmp_path, kind):
+    """The refusal says what the file is, from its first bytes; a damaged zip gets numpy's own reason."""
     path = tmp_path / "other.npz"
     if kind == "npy":
         with open(path, "wb") as file:
             np.save(file, np.zeros(3))
     else:
-        path.write_bytes(b"\x80\x04\x95..." if kind == "pickle" else b"\x89HDF\r\n\x1a\n...")
-    with pytest.raises(InputError, match={"npy": "single .npy array", "pickle": "a pickle", "hdf5": "HDF5"}[kind]):
+        path.write_bytes(OTHER_FORMATS[kind][0])
+    with pytest.raises(InputError, match="single .npy array" if kind == "npy" else OTHER_FORMATS[kind][1]):
         load_experts(str(path))
 
 
