@@ -177,6 +177,8 @@ def _file_head(path: str) -> bytes:
 def _format_hint(path: str) -> str:
     """What an unreadable experts file is, from its first bytes, where another format is recognised."""
     head = _file_head(path)
+    if os.path.isfile(path) and os.path.getsize(path) == 0:
+        return ": the file is empty"
     formats = {b"\x93NUMPY": "a single .npy array, not an .npz of named arrays", HDF5_MAGIC: "an HDF5 file (D4RL or Minari's data file), not an .npz",
                b"\x80": "a pickle, which is not read for safety; save the arrays with numpy.savez"}  # fmt: skip
     for magic, name in formats.items():

@@ -147,7 +147,8 @@ def test_an_npz_whose_json_states_another_mean_is_refused(tmp_path):
 
 OTHER_FORMATS = {"pickle": (b"\x80\x04\x95...", "a pickle"), "hdf5": (b"\x89HDF\r\n\x1a\n...", "HDF5"),
                  "text": (b"not an npz", r"it is neither an \.npz \(a zip of named arrays\) nor an HDF5 file$"),
-                 "broken zip": (b"PK\x03\x04 cut short", r"cannot read experts file \(BadZipFile: ")}
+                 "broken zip": (b"PK\x03\x04 cut short", r"cannot read experts file \(BadZipFile: "),
+                 "empty": (b"", "cannot read experts file: the file is empty$")}
 
 
 @pytest.mark.parametrize("kind", ["npy", *OTHER_FORMATS])
