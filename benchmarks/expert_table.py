@@ -1,9 +1,7 @@
 """The shipped-experts table of docs/experts.md, from experts/*.json, with the expert policy's own test
-(experts/<env-id>/eval.json, written by `evaluate.py --checkpoint experts/<env-id>/model.pt`); with
---validation, the table of the validation sets, from experts/validation/*.json.
+(experts/<env-id>/eval.json, written by `evaluate.py --checkpoint experts/<env-id>/model.pt`).
 
     python benchmarks/expert_table.py
-    python benchmarks/expert_table.py --validation
 """
 
 from __future__ import annotations
@@ -18,10 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def main() -> None:
     import argparse
 
-    parser = argparse.ArgumentParser(description="Print the shipped-experts table of docs/experts.md (markdown), from experts/*.json.")
-    parser.add_argument("--validation", action="store_true", help="the validation sets' table, from experts/validation/*.json")
-    if parser.parse_args().validation:
-        return validation_table()
+    argparse.ArgumentParser(description="Print the shipped-experts table of docs/experts.md (markdown), from experts/*.json.").parse_args()
     print("| set | R̄_e ± SD (selected episodes) | episodes | seeds | steps per seed | training wall time per seed | best seed's rollouts | expert policy's test: mean ± SD, P_E (the yardstick) |")
     print("|---|---|---|---|---|---|---|---|")
     for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.json"))):
@@ -42,20 +37,6 @@ def main() -> None:
               f"{len(meta['selected_returns'])} | {len(per_seed)} ({', '.join(str(s) for s in meta['seeds'])}) | "
               f"{', '.join(f'{s:,}' for s in steps)} | {min(hours):.2f}–{max(hours):.2f} h | "
               f"seed {meta['best_seed']}: {best_mean:.1f} mean of {len(best)} | {test} |")  # fmt: skip
-
-
-def validation_table() -> None:
-    print("| set | learner | R̄_e ± SD (all rollouts) | episodes | steps | training wall time | R_random |")
-    print("|---|---|---|---|---|---|---|")
-    for path in sorted(glob.glob(os.path.join(ROOT, "experts", "validation", "*.json"))):
-        with open(path) as file:
-            meta = json.load(file)
-        returns = meta["rollout_returns"]
-        mean = sum(returns) / len(returns)
-        sd = (sum((r - mean) ** 2 for r in returns) / len(returns)) ** 0.5
-        print(f"| {os.path.basename(path)[: -len('.json')]} | {meta['learner']} | {meta['expert_mean_return']:.1f} ± {sd:.1f} | "
-              f"{len(returns)} | {meta['settings']['total_timesteps']:,} | {meta['train_time_s'] / 3600:.2f} h | "
-              f"{meta['random_return']:.1f} |")
 
 
 if __name__ == "__main__":

@@ -586,11 +586,8 @@ def test_the_readme_shows_report_tables_only_as_the_committed_reports_have_them(
         assert any([row for row in rows if row in table[2:]] == table[2:] for rows in reports[table[0]]), table
 
 
-@pytest.mark.parametrize("flags", [(), ("--validation",)])
-def test_the_docs_show_the_experts_tables_as_expert_table_prints_them(tmp_path, flags):
-    (printed,) = markdown_tables(run_script(tmp_path, "benchmarks/expert_table.py", *flags).stdout)
-    if len(printed) == 2:
-        pytest.skip("no set of this kind is shipped")
+def test_the_docs_show_the_shipped_experts_table_as_expert_table_prints_it(tmp_path):
+    (printed,) = markdown_tables(run_script(tmp_path, "benchmarks/expert_table.py").stdout)
     with open(os.path.join(ROOT, "docs", "experts.md")) as file:
         assert printed in markdown_tables(file.read())
 
