@@ -229,14 +229,15 @@ CONFIG_COLORS = {"ppo_gail": "#9467bd", "td3_gail": "#ff7f0e", "sac_gail": "#2ca
                  "ppo_gail_running": "#e6ab02",
                  "ppo_gail_disc32": "#393b79", "ppo_gail_disc32_nogp": "#17becf", "ppo_gail_disc5": "#bcbd22",
                  "ppo_gail_nogp": "#b15928", "ppo_gail_quickstart": "#843c39", "adaptive_paper": "#393b79",
-                 # the validation candidates; the weaker-experts runs in their method's colour, lighter when scarce
                  "gail_absorbing": "#1f77b4", "airl_absorbing": "#e6ab02", "airl_plain": "#d62728",
-                 "val_plain": "#8c564b", "val_fixed": "#1f77b4", "val_gap": "#d62728", "val_gap_wmax02": "#e377c2",
-                 "val_paper_wmax02": "#393b79",
-                 "medium_plain": "#8c564b", "medium_fixed": "#1f77b4", "medium_adaptive": "#d62728",
-                 "medium_adaptive_paper": "#393b79", "medium_sac_gail": "#2ca02c",
+                 "val_gap_wmax02": "#e377c2", "val_paper_wmax02": "#393b79",
                  "scarce_plain": "#c49c94", "scarce_fixed": "#aec7e8", "scarce_adaptive": "#ff9896",
                  "scarce_adaptive_paper": "#9c9ede"}  # fmt: skip
+# the validation and medium-expert runs of a method in the method's colour (the scarce ones lighter, above)
+MEDIUM_METHODS = ("plain", "fixed", "adaptive", "adaptive_paper", "sac_gail")
+CONFIG_COLORS.update({f"{kind}_{method}": CONFIG_COLORS[method]
+                      for kind, methods in (("val", ("plain", "fixed")), ("medium", MEDIUM_METHODS)) for method in methods})
+CONFIG_COLORS["val_gap"] = CONFIG_COLORS["adaptive"]
 # any other name: the colour of these its name hashes to (none is the gray or black of the reference lines)
 OTHER_COLORS = ("#17becf", "#bcbd22", "#1b9e77", "#393b79", "#66a61e", "#e6ab02", "#a6761d", "#7570b3",
                 "#b15928", "#637939", "#843c39", "#7b4173", "#8c6d31", "#5254a3")  # fmt: skip
