@@ -162,7 +162,8 @@ def select_top_episodes(rollouts: dict[int, dict[str, np.ndarray]], k: int):
     return dataset, sources
 
 
-# the settings that shape neither a trained seed nor the set: how a run is logged, tested and stored
+# the settings that shape neither a trained seed nor the set: how a run is logged, tested and stored (and
+# total_episodes, refused unless 0, which older sets' json does not record)
 LOGGING_KEYS = ("run_dir", "resume", "total_episodes", "eval_episodes", "eval_every", "eval_every_episodes",
                 "test_stream", "track", "wandb_project_name", "wandb_entity", "capture_video")
 # these may change between the runs that make one set (workers, threads, budget, rollouts, k, paths); the
