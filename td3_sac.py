@@ -2,8 +2,7 @@
 
 Twin critics with TD3's clipped double-Q target, target policy smoothing and delayed actor updates,
 and SAC's squashed-Gaussian actor with its entropy term (alpha fixed, or tuned as in SAC with --autotune).
-`generate_experts.py` trains it per seed to make the expert data; `diff td3_sac.py td3_sac_gail_fixed.py`
-shows what GAIL adds.
+`generate_experts.py` trains it per seed for the expert data. What GAIL adds: `diff td3_sac.py td3_sac_gail_fixed.py`.
 
     python td3_sac.py --env-id Hopper-v5
 """
@@ -42,7 +41,7 @@ class Args(experiment.RunArgs):
     tau: float = 0.005
     """target smoothing coefficient"""
     batch_size: int = 256
-    """the batch size B of sample from the replay memory"""
+    """the batch size B of every minibatch"""
     learning_starts: int = 5000
     """steps of uniform random actions before learning starts"""
     policy_lr: float = 3e-4
@@ -147,7 +146,7 @@ def soft_update(target_params, params, tau: float) -> None:
 
 
 class ReplayBuffer(ReplayMemory):
-    """(s, a, s', r, terminated), sampled uniformly (common/replay.py)."""
+    """Transitions, sampled uniformly (common/replay.py)."""
 
     KEYS = ("obs", "actions", "next_obs", "rewards", "terminations")
 
@@ -220,8 +219,7 @@ def main(args: Args):
     args, checkpoint = experiment.prepare(args, SCRIPT, CHECKPOINT_FORMAT, check_args)
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, status=lambda: f"alpha {float(alpha):.4f}",
-                         extra_state=lambda: {"log_alpha": log_alpha.detach()})
+    run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, status=lambda: f"alpha {float(alpha):.4f}")
     device = run.device
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
@@ -238,6 +236,7 @@ def main(args: Args):
     alpha_group = [{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else []
     actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *alpha_group], lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
+    optimizers = (actor_optimizer, q_optimizer)
     rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
     networks = {"actor": actor, "qf": qf, "qf_target": qf_target,
                 "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer}
@@ -248,7 +247,8 @@ def main(args: Args):
     def test_policy(obs):
         """a = tanh(mean(s)) for the test protocol."""
         with torch.no_grad():
-            return actor.deterministic(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
+            obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
+            return actor.deterministic(obs).cpu().numpy()
 
     obs = run.start()
     for global_step in run.steps():
@@ -265,10 +265,10 @@ def main(args: Args):
         obs = next_obs
 
         if global_step > args.learning_starts:
-            # 2. a replay batch; 6-8. the update
+            # 2. a replay batch, and the update
             actor_step = global_step % args.policy_frequency == 0
-            losses = update(rb.sample(args.batch_size), actor, qf, qf_target, (actor_optimizer, q_optimizer), alpha,
-                            log_alpha, args, actor_step, action_low, action_high)
+            losses = update(rb.sample(args.batch_size), actor, qf, qf_target, optimizers, alpha, log_alpha, args,
+                            actor_step, action_low, action_high)
             if actor_step and args.autotune:
                 alpha = log_alpha.detach().exp()
             run.watch(losses, **{"losses/alpha": alpha})
@@ -278,7 +278,8 @@ def main(args: Args):
             obs = run.end_episode(info)
         run.after_step(obs)
 
-    train_time_s = run.finish(obs, {"actor": actor.state_dict(), "qf": qf.state_dict()}, test_policy)
+    model = {"actor": actor.state_dict(), "qf": qf.state_dict()}
+    train_time_s = run.finish(obs, model, test_policy)
     return actor, train_time_s
 
 

@@ -1,13 +1,16 @@
 """TD3-SAC-GAIL with a fixed exploration weight (docs/algorithm.md §2-§5).
 
-GAIL's discriminator D gives the imitation reward R^I, the policy's standardised entropy gives the
-exploration signal R^E, and a TD3-SAC hybrid actor-critic learns from R^A = (1 - w) R^I + w R^E.
-Here w is a constant. `diff td3_sac.py td3_sac_gail_fixed.py` shows what GAIL adds to the RL learner.
+Twin critics with TD3's clipped double-Q target, target policy smoothing and delayed actor updates,
+and SAC's squashed-Gaussian actor with its entropy term (alpha fixed, or tuned as in SAC with --autotune).
+They learn from R^A = (1 - w) R^I + w R^E: GAIL's discriminator D gives the imitation reward R^I, and the
+policy's standardised entropy the exploration signal R^E.
+Here w is a constant.
 
     python td3_sac_gail_fixed.py --env-id Hopper-v5
     python td3_sac_gail_fixed.py --env-id Hopper-v5 --alpha 0 --exploration-weight 0    # TD3-GAIL
     python td3_sac_gail_fixed.py --env-id Hopper-v5 --exploration-weight 0 --target-noise 0 \
-        --exploration-noise 0 --policy-frequency 1                                         # SAC-GAIL"""
+        --exploration-noise 0 --policy-frequency 1                                         # SAC-GAIL
+"""
 
 from __future__ import annotations
 
@@ -23,10 +26,9 @@ import torch.nn as nn
 import torch.nn.functional as F
 import tyro
 
-import evaluate
 from common import experiment
-from common.envs import make_checked_env
-from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for, load_random_return
+from common.envs import make_checked_env, with_absorbing_indicator
+from common.expert_data import ExpertArgs, defaults_from_experts, load_expert_data
 from common.experiment import NonFiniteError  # noqa: F401 (for callers)
 from common.replay import ReplayMemory
 
@@ -35,15 +37,9 @@ CHECKPOINT_FORMAT = 4
 
 
 @dataclass
-class Args(experiment.RunArgs):
+class Args(ExpertArgs, experiment.RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    expert_path: Optional[str] = None
-    """the experts .npz; unset: experts/<env-id>.npz in this folder, else the one shipped beside the scripts"""
-    expert_episodes: int = 0
-    """keep the first N expert episodes (0: all); R_e is theirs"""
-    expert_subsample: int = 1
-    """keep every K-th transition of each expert episode, from a random offset per episode, as GAIL does (1: all)"""
     # the method
     buffer_size: int = 1_000_000
     """the replay memory buffer size"""
@@ -52,7 +48,7 @@ class Args(experiment.RunArgs):
     tau: float = 0.005
     """target smoothing coefficient"""
     batch_size: int = 256
-    """the batch size B, for the critic, the actor and each side of the discriminator"""
+    """the batch size B of every minibatch"""
     learning_starts: int = 5000
     """steps of uniform random actions before learning starts"""
     policy_lr: float = 3e-4
@@ -96,11 +92,7 @@ class Args(experiment.RunArgs):
 def make_env(env_id: str):
     env = make_checked_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
-    # the absorbing-state indicator (§4): one more input, 0 in every real state
-    space = env.observation_space
-    low, high = np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype)
-    space = gym.spaces.Box(low, high, dtype=space.dtype)
-    return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
+    return with_absorbing_indicator(env)  # s_abs's indicator (§4): one more input, 0 in every real state
 
 
 # Networks (§2)
@@ -178,19 +170,18 @@ def soft_update(target_params, params, tau: float) -> None:
     torch._foreach_lerp_(target_params, params, tau)
 
 
-INDICATOR_SCALE = 10.0  # §4 [choice]
-
-
 class Discriminator(nn.Module):
     """D_psi(s, a) as one logit, on inputs standardised with the expert data's statistics [choice].
     The absorbing-state indicator, the last input of s, enters as 0 or INDICATOR_SCALE (§4)."""
+
+    INDICATOR_SCALE = 10.0  # §4 [choice]
 
     def __init__(self, expert_obs, expert_actions, hidden_dim: int):
         super().__init__()
         expert_inputs = torch.cat([expert_obs, expert_actions], -1)
         self.obs_dim = expert_obs.shape[1]
         mean, std = expert_inputs.mean(0), expert_inputs.std(0).clamp(min=1e-2)  # [choice] floor for constant dims
-        mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0 / INDICATOR_SCALE
+        mean[self.obs_dim - 1], std[self.obs_dim - 1] = 0.0, 1.0 / self.INDICATOR_SCALE
         self.register_buffer("input_mean", mean)
         self.register_buffer("input_std", std)
         self.net = nn.Sequential(nn.Linear(expert_inputs.shape[1], hidden_dim), nn.ReLU(),
@@ -210,20 +201,12 @@ class Discriminator(nn.Module):
 
 
 class ReplayBuffer(ReplayMemory):
-    """(s, a, s', terminated), sampled uniformly (common/replay.py). No rewards: R^I is computed from the
-    current discriminator each time a batch is sampled."""
+    """Transitions, sampled uniformly (common/replay.py)."""
 
     KEYS = ("obs", "actions", "next_obs", "terminations")
 
 
-# Rewards (§3, steps 3-5)
-
-
-def defaults_from_experts(terminations, num_episodes: int) -> tuple[str, bool]:
-    """R^I's form and the absorbing state, from how the expert's episodes end (§4) [choice]: where most end in a
-    termination (a goal reached), airl with no s_abs; where they run to the time limit, gail with DAC's s_abs."""
-    goal_reaching = float(np.sum(terminations)) > 0.5 * num_episodes
-    return ("airl", False) if goal_reaching else ("gail", True)
+# The update (§3)
 
 
 def imitation_reward(logits, reward_type: str):
@@ -251,9 +234,6 @@ def gradient_penalty_of(disc, expert_inputs, policy_inputs):
     interpolates = (mix * expert_inputs + (1 - mix) * policy_inputs).requires_grad_(True)
     grad = torch.autograd.grad(disc(interpolates).sum(), interpolates, create_graph=True)[0]
     return (grad.norm(dim=1) - 1).pow(2).mean()
-
-
-# The update (§3)
 
 
 def update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_weight: float):
@@ -289,25 +269,10 @@ def critic_loss(q_values, target_q):
     return (q_values - target_q).pow(2).mean(1).sum()
 
 
-def actor_samples(actor, obs, next_obs, with_gradient: bool):
-    """a ~ pi(.|s) and a' ~ pi(.|s') with their log-probabilities. On actor steps the sample at s keeps its
-    gradient, and the backward pass runs over s alone; otherwise one pass over s and s', without gradients."""
-    if with_gradient:
-        actions, log_prob = actor(obs)
-        with torch.no_grad():
-            next_actions, next_log_prob = actor(next_obs)
-        return actions, log_prob, next_actions, next_log_prob
-    with torch.no_grad():
-        actions, log_prob = actor(torch.cat([obs, next_obs]))
-    (actions, next_actions), (log_prob, next_log_prob) = actions.chunk(2), log_prob.chunk(2)
-    return actions, log_prob, next_actions, next_log_prob
-
-
 def critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha, gamma,
                   absorbing_action):
-    """6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a~'|s')), r = R^A; at s' = s_abs
-    the one action a_abs and no entropy term (§4)."""
-    next_real = 1.0 - next_obs[:, -1:]
+    """6. y = r + gamma (1 - terminated) (min_j Q_j^-(s', a~') - alpha log pi(a~'|s'))."""
+    next_real = 1.0 - next_obs[:, -1:]  # 0 at s' = s_abs: there the one action a_abs, and no entropy term (§4)
     next_actions = next_real * next_actions + (1 - next_real) * absorbing_action
     next_q = qf_target(next_obs, next_actions).min(0).values - alpha * next_real.squeeze(-1) * next_log_prob
     return rewards + gamma * (1.0 - terminations) * next_q
@@ -325,14 +290,14 @@ def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, expl
     actor_optimizer, q_optimizer = optimizers
     obs, actions, next_obs, terminations = batch
     real = 1.0 - obs[:, -1]  # 0 at s_abs, whose one action is a_abs
-    pi_actions, log_prob, next_actions, next_log_prob = actor_samples(actor, obs, next_obs, actor_step)
+    with torch.set_grad_enabled(actor_step):  # a~ ~ pi(.|s) for R^E, and on actor steps for the actor's loss
+        pi_actions, log_prob = actor(obs)
     with torch.no_grad():
-        # 3. R^I from the current D at sample time
+        next_actions, next_log_prob = actor(next_obs)
+        # 3-5. R^I from the current D; R^E from the entropy estimate at s (none at s_abs); R^A = (1 - w) R^I + w R^E
         rewards_imitation = imitation_reward(disc(disc.normalize(obs, actions)), args.reward_type)
-        # 4. R^E from the entropy estimate at s, with a fresh a~ ~ pi(.|s); none at s_abs
         scale = rewards_imitation if args.exploration_scale == "imitation" else None
         rewards_exploration = exploration_reward(log_prob.detach(), scale, real)
-        # 5. R^A = (1 - w) R^I + w R^E
         rewards = (1 - exploration_weight) * rewards_imitation + exploration_weight * rewards_exploration
         next_actions = smoothed(next_actions, args, actor.action_scale, action_low, action_high)
         target_q = critic_target(qf_target, next_obs, next_actions, next_log_prob, rewards, terminations, alpha,
@@ -347,7 +312,7 @@ def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, expl
     logs = {"rewards/imitation": rewards_imitation.mean(), "rewards/exploration": rewards_exploration.mean(),
             "rewards/learning_signal": rewards.mean(), "losses/qf_loss": qf_loss, "losses/qf_values": q_values.mean()}
 
-    # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)] over real states; no critic parameter gradients
+    # 8. delayed actor: L_pi = E[alpha log pi(a|s) - min_j Q_j(s, a)]; no critic parameter gradients
     if actor_step:
         qf.requires_grad_(False)
         actor_loss = masked_mean(alpha * log_prob - qf(obs, pi_actions).min(0).values, real)
@@ -366,22 +331,17 @@ def update(batch, actor, qf, qf_target, disc, optimizers, alpha, log_alpha, expl
 def main(args: Args):
     """Train; returns the actor and the training wall time in seconds, summed over resumed segments."""
     args, checkpoint = experiment.prepare(args, SCRIPT, CHECKPOINT_FORMAT, check_args)
-    args.expert_path = args.expert_path or default_expert_path(args.env_id)
     env = make_env(args.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    expert = load_experts_for(args.expert_path, args.env_id, obs_dim - 1, act_dim, env.action_space)  # no indicator
-    expert = keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
-    reward_type, absorbing_states = defaults_from_experts(expert["terminations"], len(expert["episode_returns"]))
-    args.reward_type = args.reward_type or reward_type
-    args.absorbing_states = absorbing_states if args.absorbing_states is None else args.absorbing_states
-    run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, columns=("exploration_weight",),
-                         status=lambda: f"w {exploration_weight:.3f}",
-                         extra_state=lambda: {"exploration_weight": exploration_weight})
+    expert = load_expert_data(args, obs_dim - 1, act_dim, env.action_space)  # no indicator
+    args.reward_type, args.absorbing_states = defaults_from_experts(expert, args.reward_type, args.absorbing_states)
+    run = experiment.Run(args, SCRIPT, CHECKPOINT_FORMAT, checkpoint, env, expert,
+                         exploration_weight=lambda: exploration_weight)
     device = run.device
     action_low = torch.as_tensor(env.action_space.low, device=device)
     action_high = torch.as_tensor(env.action_space.high, device=device)
 
-    # networks (§2), alpha, and the expert's standardised (s, a), with s_abs after each terminated episode (§4)
+    # networks (§2), and alpha: fixed, or with --autotune a second parameter group of the actor's optimizer
     actor = Actor(env, args.hidden_dim).to(device)
     qf = TwinCritic(env, args.hidden_dim).to(device)
     qf_target = TwinCritic(env, args.hidden_dim).to(device)
@@ -389,10 +349,8 @@ def main(args: Args):
     qf_target.requires_grad_(False)
     expert_obs = torch.as_tensor(np.pad(expert["observations"], ((0, 0), (0, 1))), device=device)  # indicator 0
     expert_actions = torch.as_tensor(expert["actions"], device=device)
-    expert_mean_return = float(expert["episode_returns"].mean())  # R_e, the threshold for P_E
-    random_return = load_random_return(args.expert_path)  # R_random, the normalised return's floor, where recorded
     disc = Discriminator(expert_obs, expert_actions, args.disc_hidden_dim).to(device)
-    expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # the statistics are fixed: standardise once
+    expert_inputs_all = disc.normalize(expert_obs, expert_actions)  # D's inputs, standardised once; s_abs's below (§4)
     absorbing_obs, absorbing_action = disc.absorbing_state()
     if args.absorbing_states:
         absorbing_inputs = disc.normalize(absorbing_obs, absorbing_action).expand(int(expert["terminations"].sum()), -1)
@@ -404,22 +362,21 @@ def main(args: Args):
     alpha_group = [{"params": [log_alpha], "lr": args.q_lr}] if args.autotune else []
     actor_optimizer = torch.optim.Adam([{"params": actor.parameters()}, *alpha_group], lr=args.policy_lr, fused=fused)
     q_optimizer = torch.optim.Adam(qf.parameters(), lr=args.q_lr, fused=fused)
+    optimizers = (actor_optimizer, q_optimizer)
     disc_optimizer = torch.optim.Adam(disc.parameters(), lr=args.disc_lr, fused=fused)
     rb = ReplayBuffer(obs_dim, act_dim, args.buffer_size, device)
-    networks = {"actor": actor, "qf": qf, "qf_target": qf_target, "discriminator": disc,
-                "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer, "disc_optimizer": disc_optimizer}
+    networks = {"actor": actor, "qf": qf, "qf_target": qf_target,
+                "actor_optimizer": actor_optimizer, "q_optimizer": q_optimizer,
+                "discriminator": disc, "disc_optimizer": disc_optimizer}
     saved = run.restore(networks, rb, tensors={"log_alpha": log_alpha})
     alpha = log_alpha.detach().exp() if args.autotune else args.alpha
     exploration_weight = saved.get("exploration_weight", args.exploration_weight)  # w
     exploration_std = args.exploration_noise * actor.action_scale
 
-    def score(returns):  # P_E against R_e; the normalised return (R - R_random) / (R_e - R_random)
-        return evaluate.test_report(returns, expert_mean_return, random_return)
-
     def test_policy(obs):
-        """a = tanh(mean(s)) for the test protocol, whose env gives s without the indicator: 0, a real state."""
+        """a = tanh(mean(s)) for the test protocol."""
         with torch.no_grad():
-            obs = torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)
+            obs = torch.as_tensor(np.append(obs, 0), dtype=torch.float32, device=device)  # indicator 0: a real state
             return actor.deterministic(obs).cpu().numpy()
 
     obs = run.start()
@@ -450,25 +407,23 @@ def main(args: Args):
                 with_gp = global_step % (args.disc_frequency * args.gp_frequency) == 0
                 gp_weight = args.gp_frequency * args.gradient_penalty if with_gp else 0.0
                 losses = update_discriminator(disc, disc_optimizer, expert_inputs, policy_inputs, gp_weight)
-            # 2. a replay batch; 3-8. the update
+            # 2. a replay batch, and the update
             actor_step = global_step % args.policy_frequency == 0
-            losses.update(update(rb.sample(args.batch_size), actor, qf, qf_target, disc, (actor_optimizer, q_optimizer),
-                                 alpha, log_alpha, exploration_weight, args, actor_step, action_low, action_high,
-                                 absorbing_action))
+            losses |= update(rb.sample(args.batch_size), actor, qf, qf_target, disc, optimizers, alpha, log_alpha,
+                             exploration_weight, args, actor_step, action_low, action_high, absorbing_action)
             if actor_step and args.autotune:
                 alpha = log_alpha.detach().exp()
-            run.watch(losses, **{"losses/alpha": alpha, "charts/exploration_weight": exploration_weight})
+            run.watch(losses, **{"losses/alpha": alpha})
 
-        run.periodic_test(test_policy, score, exploration_weight)
+        run.periodic_test(test_policy)
         if terminated or truncated:
-            obs = run.end_episode(info, exploration_weight)
+            obs = run.end_episode(info)
         run.after_step(obs)
 
     model = {"actor": actor.state_dict(), "qf": qf.state_dict(), "discriminator": disc.state_dict(),
              "disc_input_mean": disc.input_mean, "disc_input_std": disc.input_std,
              "exploration_weight": exploration_weight}
-    train_time_s = run.finish(obs, model, test_policy, lambda returns: {
-        **score(returns), "expert_policy": evaluate.expert_policy_report(args.expert_path, expert_mean_return)})
+    train_time_s = run.finish(obs, model, test_policy)
     return actor, train_time_s
 
 

@@ -35,6 +35,16 @@ def make_checked_env(env_id: str, **kwargs):
     return env
 
 
+def with_absorbing_indicator(env):
+    """The absorbing-state indicator (docs/algorithm.md §4) as one more observation input, 0 in every real state."""
+    import gymnasium as gym
+
+    space = env.observation_space
+    low, high = np.append(space.low, 0).astype(space.dtype), np.append(space.high, 1).astype(space.dtype)
+    space = gym.spaces.Box(low, high, dtype=space.dtype)
+    return gym.wrappers.TransformObservation(env, lambda obs: np.append(obs, 0).astype(space.dtype), space)
+
+
 EXTRAS_INSTALL = "pip install -r requirements-extras.txt -c constraints.txt"
 
 

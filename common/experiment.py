@@ -25,6 +25,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 import evaluate
 from common.envs import EXTRAS_INSTALL, check_video, derived_seeds  # noqa: F401 (check_video: for ppo_gail.py)
+from common.expert_data import load_random_return
 from common.files import InputError, atomic_write, fail, save_torch, write_json_atomic
 
 
@@ -556,10 +557,17 @@ class Run:
     """
 
     def __init__(self, args, script: str, checkpoint_format: int, checkpoint: Optional[dict], env,
-                 columns: tuple[str, ...] = (), status=None, extra_state=None):
+                 expert: Optional[dict] = None, exploration_weight=None, status=None):
+        """`expert`: the GAIL scripts' demonstrations, whose mean return R_e (with the R_random of
+        args.expert_path, where recorded) scores each test: P_E and the normalised return. `exploration_weight`:
+        a function that reads their w, which goes into each episodes.csv and evals.csv row, the tensorboard
+        scalars, the progress line and the checkpoint. `status`: the script's own part of the progress line."""
         self.args, self.script, self.format, self.checkpoint, self.env = args, script, checkpoint_format, checkpoint, env
-        self.status = status or (lambda: "")  # the script's own part of the progress line
-        self.extra_state = extra_state or (lambda: {})  # the script's own part of a checkpoint (w, log alpha)
+        self.weight = exploration_weight
+        self.status = status or (lambda: "" if exploration_weight is None else f"w {exploration_weight():.3f}")
+        self.expert_return = None if expert is None else float(expert["episode_returns"].mean())  # R_e
+        self.random_return = None if expert is None else load_random_return(args.expert_path)  # R_random
+        columns = () if exploration_weight is None else ("exploration_weight",)
         self.dir, self.name, self.writer = open_run(args, checkpoint)
         self.checkpoint_path = os.path.join(self.dir, "checkpoint.pt")
         self.videos = os.path.join(self.dir, "videos") if args.capture_video else None
@@ -630,7 +638,8 @@ class Run:
             self.guard.check()
             sps, self.log_step, self.log_time = int((step - self.log_step) / (time.time() - self.log_time)), step, time.time()
             self.writer.add_scalar("charts/SPS", sps, step)
-            for key, value in {**losses, **scalars}.items():
+            weight = {} if self.weight is None else {"charts/exploration_weight": self.weight()}
+            for key, value in {**losses, **scalars, **weight}.items():
                 self.writer.add_scalar(key, float(value), step)
 
     def log(self, scalars: dict) -> None:
@@ -643,21 +652,28 @@ class Run:
         return evaluate.run_test_episodes(policy, self.args.env_id, self.args.seed, episodes, stream=self.args.test_stream,
                                           video_folder=self.videos, video_prefix=prefix)
 
-    def periodic_test(self, policy, score=None, exploration_weight="") -> None:
+    def score(self, returns) -> dict:
+        """A test's numbers: with an expert, P_E against R_e and the normalised return; else return_stats."""
+        if self.expert_return is None:
+            return return_stats(returns)
+        return evaluate.test_report(returns, self.expert_return, self.random_return)
+
+    def periodic_test(self, policy) -> None:
         """Every --eval-every steps, a test into evals.csv, the eval/* scalars and the console; the training RNG
-        is not touched. `score(returns)`: the GAIL scripts' numbers (P_E, the normalised return); w is theirs too."""
+        is not touched."""
         step = self.global_step
         if not self.args.eval_every or step % self.args.eval_every:
             return
         returns = self.test(policy, self.args.eval_every_episodes, f"step{step}")
-        report = (score or return_stats)(returns)
+        report = self.score(returns)
         keys = [key for key in EVALS_HEADER[1:-1] if key in report]
-        self.logs.test([step, *(report.get(key, "") for key in EVALS_HEADER[1:-1]), exploration_weight])
+        weight = "" if self.weight is None else self.weight()
+        self.logs.test([step, *(report.get(key, "") for key in EVALS_HEADER[1:-1]), weight])
         for key in keys:
             self.writer.add_scalar(f"eval/{key}", report[key], step)
         print(f"test at step {step}: {describe(report)}", flush=True)
 
-    def end_episode(self, info, *columns):
+    def end_episode(self, info):
         """Log the episode (its environment return is for monitoring only), checkpoint when due, reset."""
         self.tape.end()
         self.episode += 1
@@ -665,7 +681,8 @@ class Run:
         self.training_returns.append(episode_return)
         self.writer.add_scalar("charts/episodic_return", episode_return, self.global_step)
         self.writer.add_scalar("charts/episodic_length", episode_length, self.global_step)
-        self.logs.episode([self.episode, self.global_step, episode_return, episode_length, *columns])
+        self.logs.episode([self.episode, self.global_step, episode_return, episode_length,
+                           *(() if self.weight is None else (self.weight(),))])
         if self.global_step - self.last_checkpoint_step >= self.args.checkpoint_every:
             self.save(None)
             self.last_checkpoint_step = self.global_step
@@ -689,7 +706,8 @@ class Run:
         self.writer.flush()
         save_torch({"format": self.format, "script": self.script, "args": asdict(self.args),
                     **{key: m.state_dict() for key, m in self.networks.items()},
-                    **{key: t.detach() for key, t in self.tensors.items()}, **self.extra_state(),
+                    **{key: t.detach() for key, t in self.tensors.items()},
+                    **({} if self.weight is None else {"exploration_weight": self.weight()}),
                     "replay_buffer": self.replay_buffer.state_dict(), "global_step": self.global_step,
                     "episode": self.episode, "reseeds": self.reseeds, "training_returns": self.training_returns,
                     "train_time_s": self.train_time(), "rng": rng_state(self.env), "episode_tape": self.tape.state_dict(),
@@ -700,9 +718,9 @@ class Run:
         """Training wall time in seconds, summed over the resumed segments."""
         return self.train_time_s + time.time() - self.segment_start
 
-    def finish(self, obs, model: dict, policy, report=None) -> float:
+    def finish(self, obs, model: dict, policy) -> float:
         """The final checkpoint (a larger --total-timesteps continues it), model.pt, and the final test into
-        eval.json, with `report(returns)` the script's numbers. Returns the training wall time."""
+        eval.json, with the expert policy's own test beside it where there is one. Returns the training wall time."""
         if self.global_step != self.last_checkpoint_step or self.checkpoint is None:
             self.save(obs)
         if stop_requested():  # asked for as the budget ran out: never dropped
@@ -715,7 +733,9 @@ class Run:
         save_torch({**model, "args": asdict(self.args)}, os.path.join(self.dir, "model.pt"), "the model")
         if self.args.eval_episodes > 0:
             returns = self.test(policy, self.args.eval_episodes, "final")
-            numbers = (report or return_stats)(returns)
+            numbers = self.score(returns)
+            if self.expert_return is not None:
+                numbers["expert_policy"] = evaluate.expert_policy_report(self.args.expert_path, self.expert_return)
             result = {"env_id": self.args.env_id, "seed": self.args.seed, "run_name": self.name, **numbers,
                       "returns": [float(r) for r in returns], "train_time_s": train_time_s,
                       "convergence_episode": evaluate.convergence_episode(self.training_returns)}

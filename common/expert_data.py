@@ -10,6 +10,7 @@ import json
 import math
 import os
 import sys
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -485,3 +486,33 @@ def keep_expert_subset(expert: dict[str, np.ndarray], episodes: int = 0, subsamp
     if len(index) < 2:  # D's input statistics need two samples at least
         raise InputError(f"--expert-episodes / --expert-subsample keep {len(index)} transition(s); at least 2 are needed")
     return subset
+
+
+@dataclass
+class ExpertArgs:
+    """The GAIL scripts' flags for which demonstrations to imitate; their Args add the method's flags."""
+
+    expert_path: Optional[str] = None
+    """the experts .npz; unset: experts/<env-id>.npz in this folder, else the one shipped beside the scripts"""
+    expert_episodes: int = 0
+    """keep the first N expert episodes (0: all); R_e is theirs"""
+    expert_subsample: int = 1
+    """keep every K-th transition of each expert episode, from a random offset per episode, as GAIL does (1: all)"""
+
+
+def load_expert_data(args, obs_dim: int, act_dim: int, action_space=None) -> dict[str, np.ndarray]:
+    """The demonstrations of `args` (ExpertArgs): --expert-path (its default filled in on args), then the
+    episodes and the subsample kept (keep_expert_subset, from args.seed)."""
+    args.expert_path = args.expert_path or default_expert_path(args.env_id)
+    expert = load_experts_for(args.expert_path, args.env_id, obs_dim, act_dim, action_space)
+    return keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
+
+
+def defaults_from_experts(expert: dict[str, np.ndarray], reward_type: Optional[str] = None,
+                          absorbing_states: Optional[bool] = None) -> tuple[str, bool]:
+    """R^I's form and the absorbing state, from how the expert's episodes end (docs/algorithm.md §4) [choice]:
+    where most end in a termination (a goal reached), airl with no s_abs; where they run to the time limit,
+    gail with DAC's s_abs. A setting given (not None) is kept."""
+    goal_reaching = float(np.sum(expert["terminations"])) > 0.5 * len(expert["episode_returns"])
+    default_type, default_absorbing = ("airl", False) if goal_reaching else ("gail", True)
+    return reward_type or default_type, default_absorbing if absorbing_states is None else absorbing_states

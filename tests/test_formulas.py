@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from torch.distributions import AffineTransform, Normal, TanhTransform, TransformedDistribution
 
 import td3_sac as rl
+from common.expert_data import defaults_from_experts
 import td3_sac_gail_adaptive as adaptive
 import td3_sac_gail_fixed as fixed
 from td3_sac_gail_fixed import Actor, Discriminator, TwinCritic, exploration_reward, gradient_penalty_of, imitation_reward
@@ -170,13 +171,17 @@ def test_the_controller_scores_with_the_current_weight():
     assert not math.isnan(float(recent.sum()))
 
 
-@pytest.mark.parametrize("module", [adaptive, fixed])
-def test_task_defaults_come_from_how_the_expert_episodes_end(module):
+def test_task_defaults_come_from_how_the_expert_episodes_end():
     """Most episodes terminated (a lander's landings): airl without absorbing states; most run to the time limit
-    (a hopper's 1000 steps): gail with them. The same rule for every env: no env id goes in."""
-    assert module.defaults_from_experts(np.array([0, 0, 1, 0, 0, 1, 0, 1], dtype=bool), 3) == ("airl", False)
-    assert module.defaults_from_experts(np.zeros(3000, dtype=bool), 3) == ("gail", True)
-    assert module.defaults_from_experts(np.array([1, 0, 0, 0], dtype=bool), 3) == ("gail", True)  # 1 of 3 episodes
+    (a hopper's 1000 steps): gail with them. The same rule for every env: no env id goes in. A flag given wins."""
+    def ending(terminations, episodes):
+        return {"terminations": np.array(terminations, dtype=bool), "episode_returns": np.zeros(episodes)}
+
+    assert defaults_from_experts(ending([0, 0, 1, 0, 0, 1, 0, 1], 3)) == ("airl", False)
+    assert defaults_from_experts(ending(np.zeros(3000), 3)) == ("gail", True)
+    assert defaults_from_experts(ending([1, 0, 0, 0], 3)) == ("gail", True)  # 1 of 3 episodes
+    assert defaults_from_experts(ending(np.zeros(3000), 3), "airl", False) == ("airl", False)
+    assert defaults_from_experts(ending([1, 1], 2), None, True) == ("airl", True)
 
 
 class KnownCritic(torch.nn.Module):

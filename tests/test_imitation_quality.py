@@ -13,7 +13,7 @@ from conftest import ROOT, csv_rows, only_run, run_script
 from common.envs import derived_seeds
 from common.metrics import normalized_return
 from td3_sac_gail_adaptive import imitation_gap, learning_signal, next_exploration_weight
-from td3_sac_gail_fixed import INDICATOR_SCALE, Discriminator, exploration_reward
+from td3_sac_gail_fixed import Discriminator, exploration_reward
 
 DEFAULTS = dict(target_progress=0.1, adaptation_rate=0.05, max_change=0.01, min_weight=0.0, max_weight=0.5, gap_threshold=0.75)
 
@@ -115,7 +115,7 @@ def test_the_absorbing_state_is_zero_in_the_discriminators_inputs():
     disc = Discriminator(expert_obs, torch.tensor([[0.5], [-0.5], [0.0]]), hidden_dim=4)
     absorbing_obs, absorbing_action = disc.absorbing_state()
     assert absorbing_obs.tolist() == [3.0, 20.0, 1.0] and absorbing_action.tolist() == [0.0]
-    assert disc.normalize(absorbing_obs, absorbing_action).tolist() == [0.0, 0.0, INDICATOR_SCALE, 0.0]  # far from every real state
+    assert disc.normalize(absorbing_obs, absorbing_action).tolist() == [0.0, 0.0, Discriminator.INDICATOR_SCALE, 0.0]  # far from every real state
     assert disc.normalize(expert_obs, torch.zeros(3, 1))[:, 2].tolist() == [0.0, 0.0, 0.0]  # the indicator is not rescaled
 
 

@@ -50,14 +50,14 @@ def test_what_gail_adds_to_the_rl_learner():
     added = "\n".join(line for line in diff if line.startswith("+"))
     removed = "\n".join(line for line in diff if line.startswith("-"))
     for gail in ("class Discriminator", "def imitation_reward", "def exploration_reward", "def update_discriminator",
-                 "load_experts_for", "absorbing_transition", "rewards_exploration", "expert_policy_report"):
+                 "load_expert_data", "absorbing_transition", "rewards_exploration", "with_absorbing_indicator"):
         assert gail in added, gail
     # what GAIL takes away: the environment's reward in the buffer and the target; alpha is handled alike
     for rl in ('KEYS = ("obs", "actions", "next_obs", "rewards", "terminations")',
                "rb.add(obs, action, next_obs, reward, terminated)"):
         assert rl in removed, rl
     assert "args.autotune" not in added + removed and "log_alpha = " not in added + removed
-    assert len(diff) <= 285, len(diff)  # GAIL stays a small diff on the RL rung
+    assert len(diff) <= 200, len(diff)  # GAIL stays a small diff on the RL rung
 
 
 def test_the_readme_states_the_ladder_diffs_as_they_are():
