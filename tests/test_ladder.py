@@ -69,3 +69,13 @@ def test_the_readme_states_the_ladder_diffs_as_they_are():
     for old, new, count in stated:
         out = subprocess.run(["diff", os.path.join(ROOT, old), os.path.join(ROOT, new)], capture_output=True, text=True).stdout
         assert sum(line.startswith(("<", ">")) for line in out.splitlines()) == int(count), (old, new)
+
+
+@pytest.mark.parametrize("rung, most_lines", zip(RUNGS, (350, 480, 560)))
+def test_each_rung_stays_a_short_readable_file(rung, most_lines):
+    """Each rung holds the method and a handful of plumbing calls: a line budget, lines of at most 120
+    characters, and no formatter escapes."""
+    lines = source(rung).splitlines()
+    assert len(lines) <= most_lines, len(lines)
+    assert [n for n, line in enumerate(lines, 1) if len(line) > 120] == []
+    assert "fmt: skip" not in source(rung)
