@@ -28,7 +28,7 @@ import tyro
 import evaluate
 from common import experiment
 from common.envs import derived_seeds, make_checked_env
-from common.expert_data import default_expert_path, keep_expert_subset, load_experts_for, load_random_return
+from common.expert_data import default_expert_path, load_expert_data, load_random_return
 from common.experiment import NaNGuard, NonFiniteError, Progress, RunLogs  # noqa: F401 (NonFiniteError: for callers)
 from common.files import InputError, save_torch, write_json_atomic
 
@@ -305,8 +305,7 @@ def main(args: Args) -> None:
     envs = gym.vector.SyncVectorEnv([make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
-    expert = load_experts_for(args.expert_path, args.env_id, obs_dim, act_dim, envs.single_action_space)
-    expert = keep_expert_subset(expert, args.expert_episodes, args.expert_subsample, args.seed)
+    expert = load_expert_data(args, obs_dim, act_dim, envs.single_action_space)
     if args.normalize_reward is None:  # [choice] §10: a positive R^I pays for surviving, a centred one does not
         args.normalize_reward = "running" if expert["terminations"].sum() > 0.5 * len(expert["episode_returns"]) else "return"
     run_dir, run_name, writer = experiment.open_run(args, checkpoint)
